@@ -1,0 +1,1 @@
+//! CANopen / CiA 402 codec: frames, state machine, scaling. No I/O.

@@ -1,0 +1,2 @@
+//! tdcim-plant-sim binary.
+fn main() {}

@@ -1,0 +1,1 @@
+//! Shared-memory ABI between tdcimd, tdcim-plant-sim and tdcim-client.

@@ -1,0 +1,1 @@
+//! Support harness for the process-level integration tests.
