@@ -1,0 +1,207 @@
+//! The TDC stability condition `|| I - M(q)^-1 Mbar ||_2 < 1`, evaluated over a grid of the
+//! workspace, and the per-joint range of `Mbar` that keeps it. Start-up and tooling code: it
+//! allocates (nalgebra dynamic matrices) and is never called from a control cycle.
+
+use nalgebra::DMatrix;
+
+/// A plant whose inertia matrix can be evaluated at a configuration.
+pub trait InertiaModel {
+    /// Number of joints.
+    fn n_joints(&self) -> usize;
+    /// Writes `M(q)` (row-major, `n_joints` x `n_joints`, kg m^2) into `mass_out`.
+    fn mass_matrix(&self, q_rad: &[f64], mass_out: &mut [f64]);
+}
+
+/// A regular grid over joint space: `points_per_joint` values from `lower_rad` to `upper_rad`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorkspaceGrid {
+    /// Lower bound per joint (rad).
+    pub lower_rad: Vec<f64>,
+    /// Upper bound per joint (rad).
+    pub upper_rad: Vec<f64>,
+    /// Samples per joint (>= 1); a joint with equal bounds is sampled once.
+    pub points_per_joint: usize,
+}
+
+impl WorkspaceGrid {
+    /// Visits every grid point.
+    fn for_each(&self, mut visit: impl FnMut(&[f64])) {
+        let n_joints = self.lower_rad.len();
+        let points = self.points_per_joint.max(1);
+        let mut index = vec![0usize; n_joints];
+        let mut q_rad = vec![0.0; n_joints];
+        loop {
+            for joint_idx in 0..n_joints {
+                let (lower, upper) = (self.lower_rad[joint_idx], self.upper_rad[joint_idx]);
+                q_rad[joint_idx] = if points == 1 || lower == upper {
+                    lower
+                } else {
+                    lower + (upper - lower) * index[joint_idx] as f64 / (points - 1) as f64
+                };
+            }
+            visit(&q_rad);
+            let mut joint_idx = 0;
+            loop {
+                if joint_idx == n_joints {
+                    return;
+                }
+                let last = if self.lower_rad[joint_idx] == self.upper_rad[joint_idx] {
+                    0
+                } else {
+                    points - 1
+                };
+                if index[joint_idx] < last {
+                    index[joint_idx] += 1;
+                    break;
+                }
+                index[joint_idx] = 0;
+                joint_idx += 1;
+            }
+        }
+    }
+}
+
+/// The outcome of a stability check.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StabilityReport {
+    /// Largest `|| I - M^-1 Mbar ||_2` found (infinite where `M` was singular).
+    pub worst_norm: f64,
+    /// Where it was found.
+    pub worst_q_rad: Vec<f64>,
+    /// Grid points evaluated.
+    pub n_points: usize,
+}
+
+impl StabilityReport {
+    /// The sufficient condition holds everywhere on the grid.
+    pub fn is_stable(&self) -> bool {
+        self.worst_norm < 1.0
+    }
+}
+
+/// `|| I - M(q)^-1 Mbar ||_2` at one configuration.
+pub fn norm_at(model: &dyn InertiaModel, q_rad: &[f64], mbar: &[f64]) -> f64 {
+    let n_joints = model.n_joints();
+    let mut mass = vec![0.0; n_joints * n_joints];
+    model.mass_matrix(q_rad, &mut mass);
+    let mass = DMatrix::from_row_slice(n_joints, n_joints, &mass);
+    let Some(mass_inverse) = mass.try_inverse() else {
+        return f64::INFINITY;
+    };
+    let mbar = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&mbar[..n_joints]));
+    let deviation = DMatrix::identity(n_joints, n_joints) - mass_inverse * mbar;
+    deviation.singular_values().max()
+}
+
+/// Evaluates the condition over the grid and reports the worst case.
+pub fn worst_case(model: &dyn InertiaModel, mbar: &[f64], grid: &WorkspaceGrid) -> StabilityReport {
+    let mut report =
+        StabilityReport { worst_norm: f64::NEG_INFINITY, worst_q_rad: Vec::new(), n_points: 0 };
+    grid.for_each(|q_rad| {
+        let norm = norm_at(model, q_rad, mbar);
+        report.n_points += 1;
+        if norm > report.worst_norm || norm.is_nan() {
+            report.worst_norm = if norm.is_nan() { f64::INFINITY } else { norm };
+            report.worst_q_rad = q_rad.to_vec();
+        }
+    });
+    report
+}
+
+/// The interval of `Mbar[joint_idx]` (others fixed) over which the condition holds on the
+/// whole grid, found by bisection from the given `mbar`, which must itself be stable.
+/// Returns `None` if it is not.
+pub fn stable_interval(
+    model: &dyn InertiaModel,
+    mbar: &[f64],
+    joint_idx: usize,
+    grid: &WorkspaceGrid,
+) -> Option<(f64, f64)> {
+    let stable_with = |value: f64| {
+        let mut trial = mbar.to_vec();
+        trial[joint_idx] = value;
+        worst_case(model, &trial, grid).is_stable()
+    };
+    let start = mbar[joint_idx];
+    if !(start > 0.0 && stable_with(start)) {
+        return None;
+    }
+    // Upper bound: grow until unstable, then bisect.
+    let (mut inside, mut outside) = (start, start * 2.0);
+    let mut n_growths = 0;
+    while stable_with(outside) {
+        inside = outside;
+        outside *= 2.0;
+        n_growths += 1;
+        if n_growths > 60 {
+            return Some((0.0, f64::INFINITY));
+        }
+    }
+    for _ in 0..40 {
+        let mid = 0.5 * (inside + outside);
+        if stable_with(mid) { inside = mid } else { outside = mid }
+    }
+    let upper = inside;
+    // Lower bound: shrink toward zero.
+    let (mut inside, mut outside) = (start, start * 0.5);
+    let mut n_shrinks = 0;
+    while stable_with(outside) {
+        inside = outside;
+        outside *= 0.5;
+        n_shrinks += 1;
+        if n_shrinks > 60 {
+            return Some((0.0, upper));
+        }
+    }
+    for _ in 0..40 {
+        let mid = 0.5 * (inside + outside);
+        if stable_with(mid) { inside = mid } else { outside = mid }
+    }
+    Some((inside, upper))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A diagonal plant with constant inertias.
+    struct Diagonal(Vec<f64>);
+
+    impl InertiaModel for Diagonal {
+        fn n_joints(&self) -> usize {
+            self.0.len()
+        }
+        fn mass_matrix(&self, _q_rad: &[f64], mass_out: &mut [f64]) {
+            let n_joints = self.0.len();
+            mass_out.fill(0.0);
+            for joint_idx in 0..n_joints {
+                mass_out[joint_idx * n_joints + joint_idx] = self.0[joint_idx];
+            }
+        }
+    }
+
+    fn grid(n_joints: usize) -> WorkspaceGrid {
+        WorkspaceGrid {
+            lower_rad: vec![-1.0; n_joints],
+            upper_rad: vec![1.0; n_joints],
+            points_per_joint: 3,
+        }
+    }
+
+    #[test]
+    fn scalar_condition_is_zero_to_twice_the_inertia() {
+        let plant = Diagonal(vec![1.0]);
+        let interval = stable_interval(&plant, &[0.5], 0, &grid(1)).expect("0.5 is stable");
+        assert!(interval.0 < 1e-6, "lower bound {}", interval.0);
+        assert!((interval.1 - 2.0).abs() < 1e-6, "upper bound {}", interval.1);
+    }
+
+    #[test]
+    fn exact_inertia_gives_zero_norm() {
+        let plant = Diagonal(vec![0.3, 0.03]);
+        let report = worst_case(&plant, &[0.3, 0.03], &grid(2));
+        assert!(report.worst_norm < 1e-12);
+        assert_eq!(report.n_points, 9);
+        assert!(!worst_case(&plant, &[0.7, 0.03], &grid(2)).is_stable());
+    }
+}
