@@ -87,7 +87,12 @@ fn unlimited_torque() -> f64 {
 impl JointGains {
     /// The paper's error dynamics (`KD = 20`, `KP = 100`) with the given `Mbar`, no torque limit.
     pub fn paper(mbar: f64) -> JointGains {
-        JointGains { mbar, kd: 20.0, kp: 100.0, torque_limit_nm: f64::INFINITY }
+        JointGains {
+            mbar,
+            kd: 20.0,
+            kp: 100.0,
+            torque_limit_nm: f64::INFINITY,
+        }
     }
 }
 
@@ -135,17 +140,31 @@ impl ControllerConfig {
     /// Checks every value; the error names the joint and the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         if self.n_joints == 0 || self.n_joints > MAX_JOINTS {
-            return Err(ConfigError::JointCount { n_joints: self.n_joints });
+            return Err(ConfigError::JointCount {
+                n_joints: self.n_joints,
+            });
         }
         for (joint_idx, joint) in self.joints[..self.n_joints].iter().enumerate() {
             if !(joint.mbar.is_finite() && joint.mbar > 0.0) {
-                return Err(ConfigError::Gain { joint_idx, field: "mbar", value: joint.mbar });
+                return Err(ConfigError::Gain {
+                    joint_idx,
+                    field: "mbar",
+                    value: joint.mbar,
+                });
             }
             if !(joint.kd.is_finite() && joint.kd >= 0.0) {
-                return Err(ConfigError::Gain { joint_idx, field: "kd", value: joint.kd });
+                return Err(ConfigError::Gain {
+                    joint_idx,
+                    field: "kd",
+                    value: joint.kd,
+                });
             }
             if !(joint.kp.is_finite() && joint.kp >= 0.0) {
-                return Err(ConfigError::Gain { joint_idx, field: "kp", value: joint.kp });
+                return Err(ConfigError::Gain {
+                    joint_idx,
+                    field: "kp",
+                    value: joint.kp,
+                });
             }
             if joint.torque_limit_nm.is_nan() || joint.torque_limit_nm <= 0.0 {
                 return Err(ConfigError::Gain {
@@ -155,10 +174,10 @@ impl ControllerConfig {
                 });
             }
         }
-        if let Some(cutoff_hz) = self.tde_cutoff_hz {
-            if !(cutoff_hz.is_finite() && cutoff_hz > 0.0) {
-                return Err(ConfigError::Cutoff { cutoff_hz });
-            }
+        if let Some(cutoff_hz) = self.tde_cutoff_hz
+            && !(cutoff_hz.is_finite() && cutoff_hz > 0.0)
+        {
+            return Err(ConfigError::Cutoff { cutoff_hz });
         }
         if self.nominal_period.0 == 0 || self.max_dt < self.nominal_period {
             return Err(ConfigError::Period);
@@ -210,19 +229,32 @@ impl fmt::Display for ConfigError {
             ConfigError::JointCount { n_joints } => {
                 write!(f, "joint count {n_joints} is outside 1..={MAX_JOINTS}")
             }
-            ConfigError::Gain { joint_idx, field, value } => {
+            ConfigError::Gain {
+                joint_idx,
+                field,
+                value,
+            } => {
                 let allowed = match *field {
                     "mbar" => "a finite number > 0",
                     "torque_limit_nm" => "a number > 0 (inf for none)",
                     _ => "a finite number >= 0",
                 };
-                write!(f, "joint {joint_idx}: {field} = {value} is invalid, expected {allowed}")
+                write!(
+                    f,
+                    "joint {joint_idx}: {field} = {value} is invalid, expected {allowed}"
+                )
             }
             ConfigError::Cutoff { cutoff_hz } => {
-                write!(f, "tde_cutoff_hz = {cutoff_hz} is invalid, expected a finite number > 0")
+                write!(
+                    f,
+                    "tde_cutoff_hz = {cutoff_hz} is invalid, expected a finite number > 0"
+                )
             }
             ConfigError::Period => {
-                write!(f, "the nominal period must be > 0 and not above the gap threshold max_dt")
+                write!(
+                    f,
+                    "the nominal period must be > 0 and not above the gap threshold max_dt"
+                )
             }
             ConfigError::UnknownControllerKind => {
                 write!(f, "unknown controller, expected one of: pd, tdc, tdcim")

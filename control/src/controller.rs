@@ -90,7 +90,10 @@ pub struct StepOutput {
 
 impl StepOutput {
     /// An output with every value zero.
-    pub const ZERO: StepOutput = StepOutput { tau_nm: [0.0; MAX_JOINTS], diag: Diagnostics::ZERO };
+    pub const ZERO: StepOutput = StepOutput {
+        tau_nm: [0.0; MAX_JOINTS],
+        diag: Diagnostics::ZERO,
+    };
 }
 
 /// How a step went. Anything but `Ok` and `Warmup` is for the safety supervisor to judge.
@@ -174,7 +177,10 @@ impl Controller {
     /// Builds a controller; fails if the configuration is invalid.
     pub fn new(config: ControllerConfig) -> Result<Controller, ConfigError> {
         config.validate()?;
-        Ok(Controller { config, joints: [JointMemory::new(config.tde_cutoff_hz); MAX_JOINTS] })
+        Ok(Controller {
+            config,
+            joints: [JointMemory::new(config.tde_cutoff_hz); MAX_JOINTS],
+        })
     }
 
     /// The configuration in force.
@@ -202,7 +208,11 @@ impl Controller {
         for joint_idx in 0..MAX_JOINTS {
             let memory = &mut self.joints[joint_idx];
             *memory = JointMemory::new(self.config.tde_cutoff_hz);
-            memory.seed(q_rad[joint_idx], qd_rad_s[joint_idx], tau_applied_nm[joint_idx]);
+            memory.seed(
+                q_rad[joint_idx],
+                qd_rad_s[joint_idx],
+                tau_applied_nm[joint_idx],
+            );
         }
     }
 
@@ -211,7 +221,9 @@ impl Controller {
     pub fn reconfigure(&mut self, config: ControllerConfig) -> Result<(), ConfigError> {
         config.validate()?;
         if config.n_joints != self.config.n_joints {
-            return Err(ConfigError::JointCount { n_joints: config.n_joints });
+            return Err(ConfigError::JointCount {
+                n_joints: config.n_joints,
+            });
         }
         let cutoff_changed = config.tde_cutoff_hz != self.config.tde_cutoff_hz;
         let switched_to_tdcim =
@@ -237,7 +249,9 @@ impl Controller {
     /// Reports the torque really applied last step when it differs from what `step()` returned
     /// (a safety ramp, a drive limit): the delay estimate then uses the true input.
     pub fn set_applied_torque(&mut self, tau_applied_nm: &JointArray) {
-        for (memory, tau_nm) in self.joints[..self.config.n_joints].iter_mut().zip(tau_applied_nm)
+        for (memory, tau_nm) in self.joints[..self.config.n_joints]
+            .iter_mut()
+            .zip(tau_applied_nm)
         {
             if tau_nm.is_finite() {
                 memory.tau_applied_prev_nm = *tau_nm;
@@ -263,7 +277,10 @@ impl Controller {
             self.repeat_previous(out);
             return StepStatus::NonFiniteInput;
         }
-        if self.joints[..n_joints].iter().any(|memory| memory.n_history == 0) {
+        if self.joints[..n_joints]
+            .iter()
+            .any(|memory| memory.n_history == 0)
+        {
             for joint_idx in 0..n_joints {
                 let memory = &mut self.joints[joint_idx];
                 let tau_nm = memory.tau_applied_prev_nm;
@@ -306,8 +323,7 @@ impl Controller {
                     let hhat_nm = if gap {
                         memory.hhat_prev_nm
                     } else {
-                        hhat_filter
-                            .apply(memory.tau_applied_prev_nm - gains.mbar * qdd_est, dt_s)
+                        hhat_filter.apply(memory.tau_applied_prev_nm - gains.mbar * qdd_est, dt_s)
                     };
                     let eps_rad_s2 = if self.config.kind == ControllerKind::Tdc {
                         0.0
@@ -333,7 +349,10 @@ impl Controller {
             out.diag.qdd_est_rad_s2[joint_idx] = qdd_est;
             out.diag.tau_unsat_nm[joint_idx] = tau_unsat_nm;
         }
-        if !out.tau_nm[..n_joints].iter().all(|tau_nm| tau_nm.is_finite()) {
+        if !out.tau_nm[..n_joints]
+            .iter()
+            .all(|tau_nm| tau_nm.is_finite())
+        {
             self.repeat_previous(out);
             return StepStatus::NonFiniteTorque;
         }
@@ -341,7 +360,11 @@ impl Controller {
         for joint_idx in 0..n_joints {
             self.commit(joint_idx, input, out, dt_s, gap);
         }
-        if gap { StepStatus::GapHeld } else { StepStatus::Ok }
+        if gap {
+            StepStatus::GapHeld
+        } else {
+            StepStatus::Ok
+        }
     }
 
     /// TDCIM's unfiltered correction for one joint, in the configured form.
@@ -355,20 +378,23 @@ impl Controller {
             TdcimForm::InternalModel => {
                 // The model is driven by the same total input as the plant saw, w = u_eff +
                 // KD q' + KP q (eq. 13-15); its output compared through Q(s) gives eps.
-                let w_prev = u_eff_prev
-                    + gains.kd * memory.qd_prev_rad_s
-                    + gains.kp * memory.q_prev_rad;
-                let qdd_model =
-                    w_prev - gains.kd * memory.qd_model_rad_s - gains.kp * memory.q_model_rad;
-                (qdd_model - qdd_est)
-                    + gains.kd * (memory.qd_model_rad_s - memory.qd_prev_rad_s)
-                    + gains.kp * (memory.q_model_rad - memory.q_prev_rad)
+                let qdd_model = model_acceleration(gains, memory, u_eff_prev);
+                let model_minus_plant = gains.kd * (memory.qd_model_rad_s - memory.qd_prev_rad_s)
+                    + gains.kp * (memory.q_model_rad - memory.q_prev_rad);
+                (qdd_model - qdd_est) + model_minus_plant
             }
         }
     }
 
     /// Stores this step's results as next step's delayed terms.
-    fn commit(&mut self, joint_idx: usize, input: &StepInput, out: &StepOutput, dt_s: f64, gap: bool) {
+    fn commit(
+        &mut self,
+        joint_idx: usize,
+        input: &StepInput,
+        out: &StepOutput,
+        dt_s: f64,
+        gap: bool,
+    ) {
         let gains = self.config.joints[joint_idx];
         let tdcim_form = self.config.tdcim_form;
         let kind = self.config.kind;
@@ -382,10 +408,7 @@ impl Controller {
         }
         if kind == ControllerKind::Tdcim && tdcim_form == TdcimForm::InternalModel {
             let u_eff_prev = (memory.tau_applied_prev_nm - memory.hhat_prev_nm) / gains.mbar;
-            let w_prev =
-                u_eff_prev + gains.kd * memory.qd_prev_rad_s + gains.kp * memory.q_prev_rad;
-            let qdd_model =
-                w_prev - gains.kd * memory.qd_model_rad_s - gains.kp * memory.q_model_rad;
+            let qdd_model = model_acceleration(&gains, memory, u_eff_prev);
             // Semi-implicit Euler over the measured period.
             memory.qd_model_rad_s += qdd_model * dt_s;
             memory.q_model_rad += memory.qd_model_rad_s * dt_s;
@@ -401,10 +424,24 @@ impl Controller {
     }
 
     fn repeat_previous(&self, out: &mut StepOutput) {
-        for (slot, memory) in out.tau_nm.iter_mut().zip(&self.joints[..self.config.n_joints]) {
+        for (slot, memory) in out
+            .tau_nm
+            .iter_mut()
+            .zip(&self.joints[..self.config.n_joints])
+        {
             *slot = memory.tau_applied_prev_nm;
         }
     }
+}
+
+/// The internal model's acceleration `q_m'' = w - KD q_m' - KP q_m` for the input
+/// `w = u_eff + KD q' + KP q` the plant saw. Evaluated as `u_eff + KD (q' - q_m') + KP (q - q_m)`:
+/// the same value, but summed from small differences instead of large `KP q` terms, so that
+/// rounding does not accumulate in the loop's integrators.
+fn model_acceleration(gains: &crate::JointGains, memory: &JointMemory, u_eff_prev: f64) -> f64 {
+    u_eff_prev
+        + gains.kd * (memory.qd_prev_rad_s - memory.qd_model_rad_s)
+        + gains.kp * (memory.q_prev_rad - memory.q_model_rad)
 }
 
 fn inputs_finite(input: &StepInput, n_joints: usize) -> bool {

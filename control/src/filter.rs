@@ -17,7 +17,10 @@ impl LowPass {
             Some(cutoff_hz) if cutoff_hz > 0.0 => 1.0 / (2.0 * PI * cutoff_hz),
             _ => 0.0,
         };
-        LowPass { time_constant_s, state: 0.0 }
+        LowPass {
+            time_constant_s,
+            state: 0.0,
+        }
     }
 
     /// Sets the output as if the input had been `value` forever (used for a bumpless start).
@@ -63,7 +66,10 @@ mod tests {
         for _ in 0..n_steps {
             output = filter.apply(1.0, dt_s);
         }
-        assert!((output - (1.0 - (-1.0f64).exp())).abs() < 1e-3, "output {output}");
+        assert!(
+            (output - (1.0 - (-1.0f64).exp())).abs() < 1e-3,
+            "output {output}"
+        );
     }
 
     #[test]

@@ -17,7 +17,9 @@ mod filter;
 pub mod stability;
 pub mod trajectory;
 
-pub use config::{AccelSource, ConfigError, ControllerConfig, ControllerKind, JointGains, TdcimForm};
+pub use config::{
+    AccelSource, ConfigError, ControllerConfig, ControllerKind, JointGains, TdcimForm,
+};
 pub use controller::{Controller, Diagnostics, StepInput, StepOutput, StepStatus};
 pub use filter::LowPass;
 

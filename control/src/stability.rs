@@ -95,8 +95,11 @@ pub fn norm_at(model: &dyn InertiaModel, q_rad: &[f64], mbar: &[f64]) -> f64 {
 
 /// Evaluates the condition over the grid and reports the worst case.
 pub fn worst_case(model: &dyn InertiaModel, mbar: &[f64], grid: &WorkspaceGrid) -> StabilityReport {
-    let mut report =
-        StabilityReport { worst_norm: f64::NEG_INFINITY, worst_q_rad: Vec::new(), n_points: 0 };
+    let mut report = StabilityReport {
+        worst_norm: f64::NEG_INFINITY,
+        worst_q_rad: Vec::new(),
+        n_points: 0,
+    };
     grid.for_each(|q_rad| {
         let norm = norm_at(model, q_rad, mbar);
         report.n_points += 1;
@@ -139,7 +142,11 @@ pub fn stable_interval(
     }
     for _ in 0..40 {
         let mid = 0.5 * (inside + outside);
-        if stable_with(mid) { inside = mid } else { outside = mid }
+        if stable_with(mid) {
+            inside = mid
+        } else {
+            outside = mid
+        }
     }
     let upper = inside;
     // Lower bound: shrink toward zero.
@@ -155,7 +162,11 @@ pub fn stable_interval(
     }
     for _ in 0..40 {
         let mid = 0.5 * (inside + outside);
-        if stable_with(mid) { inside = mid } else { outside = mid }
+        if stable_with(mid) {
+            inside = mid
+        } else {
+            outside = mid
+        }
     }
     Some((inside, upper))
 }
@@ -193,7 +204,11 @@ mod tests {
         let plant = Diagonal(vec![1.0]);
         let interval = stable_interval(&plant, &[0.5], 0, &grid(1)).expect("0.5 is stable");
         assert!(interval.0 < 1e-6, "lower bound {}", interval.0);
-        assert!((interval.1 - 2.0).abs() < 1e-6, "upper bound {}", interval.1);
+        assert!(
+            (interval.1 - 2.0).abs() < 1e-6,
+            "upper bound {}",
+            interval.1
+        );
     }
 
     #[test]

@@ -123,8 +123,15 @@ pub enum TrajectoryError {
 impl fmt::Display for TrajectoryError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            TrajectoryError::JointCount { field, found, expected } => {
-                write!(f, "{field} has {found} entries, expected {expected} (one per joint)")
+            TrajectoryError::JointCount {
+                field,
+                found,
+                expected,
+            } => {
+                write!(
+                    f,
+                    "{field} has {found} entries, expected {expected} (one per joint)"
+                )
             }
             TrajectoryError::Value { field, value } => {
                 write!(f, "{field} = {value} is out of range")
@@ -161,8 +168,15 @@ pub fn quintic_scaling(t_s: f64, duration_s: f64) -> (f64, f64, f64) {
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Shape {
     Hold,
-    Sine { offset_rad: JointArray, amplitude_rad: JointArray, omega_rad_s: JointArray },
-    P2p { from_rad: JointArray, to_rad: JointArray },
+    Sine {
+        offset_rad: JointArray,
+        amplitude_rad: JointArray,
+        omega_rad_s: JointArray,
+    },
+    P2p {
+        from_rad: JointArray,
+        to_rad: JointArray,
+    },
     ScaraCircle {
         link1_m: f64,
         link2_m: f64,
@@ -188,12 +202,19 @@ fn to_array(
     n_joints: usize,
 ) -> Result<JointArray, TrajectoryError> {
     if values.len() != n_joints {
-        return Err(TrajectoryError::JointCount { field, found: values.len(), expected: n_joints });
+        return Err(TrajectoryError::JointCount {
+            field,
+            found: values.len(),
+            expected: n_joints,
+        });
     }
     let mut array = [0.0; MAX_JOINTS];
     for (slot, value) in array.iter_mut().zip(values) {
         if !value.is_finite() {
-            return Err(TrajectoryError::Value { field, value: *value });
+            return Err(TrajectoryError::Value {
+                field,
+                value: *value,
+            });
         }
         *slot = *value;
     }
@@ -201,7 +222,11 @@ fn to_array(
 }
 
 fn positive(field: &'static str, value: f64) -> Result<f64, TrajectoryError> {
-    if value.is_finite() && value > 0.0 { Ok(value) } else { Err(TrajectoryError::Value { field, value }) }
+    if value.is_finite() && value > 0.0 {
+        Ok(value)
+    } else {
+        Err(TrajectoryError::Value { field, value })
+    }
 }
 
 impl Trajectory {
@@ -219,9 +244,19 @@ impl Trajectory {
                 let q_rad = to_array("q_rad", q_rad, n_joints)?;
                 let mut hold = ReferenceSample::ZERO;
                 hold.q_rad = q_rad;
-                return Ok(Trajectory { n_joints, duration_s: 0.0, shape: Shape::Hold, hold });
+                return Ok(Trajectory {
+                    n_joints,
+                    duration_s: 0.0,
+                    shape: Shape::Hold,
+                    hold,
+                });
             }
-            TrajectorySpec::Sine { offset_rad, amplitude_rad, frequency_hz, duration_s } => {
+            TrajectorySpec::Sine {
+                offset_rad,
+                amplitude_rad,
+                frequency_hz,
+                duration_s,
+            } => {
                 let frequency_hz = to_array("frequency_hz", frequency_hz, n_joints)?;
                 let mut omega_rad_s = [0.0; MAX_JOINTS];
                 for (omega, f_hz) in omega_rad_s.iter_mut().zip(&frequency_hz) {
@@ -234,7 +269,11 @@ impl Trajectory {
                 };
                 (positive("duration_s", *duration_s)?, shape)
             }
-            TrajectorySpec::P2p { from_rad, to_rad, duration_s } => {
+            TrajectorySpec::P2p {
+                from_rad,
+                to_rad,
+                duration_s,
+            } => {
                 let shape = Shape::P2p {
                     from_rad: to_array("from_rad", from_rad, n_joints)?,
                     to_rad: to_array("to_rad", to_rad, n_joints)?,
@@ -261,7 +300,10 @@ impl Trajectory {
                 let link2_m = positive("link2_m", *link2_m)?;
                 let radius_m = positive("radius_m", *radius_m)?;
                 if !(center_m[0].is_finite() && center_m[1].is_finite()) {
-                    return Err(TrajectoryError::Value { field: "center_m", value: f64::NAN });
+                    return Err(TrajectoryError::Value {
+                        field: "center_m",
+                        value: f64::NAN,
+                    });
                 }
                 if !start_angle_rad.is_finite() {
                     return Err(TrajectoryError::Value {
@@ -289,8 +331,12 @@ impl Trajectory {
                 (positive("period_s", *period_s)?, shape)
             }
         };
-        let mut trajectory =
-            Trajectory { n_joints, duration_s, shape, hold: ReferenceSample::ZERO };
+        let mut trajectory = Trajectory {
+            n_joints,
+            duration_s,
+            shape,
+            hold: ReferenceSample::ZERO,
+        };
         let mut end = ReferenceSample::ZERO;
         trajectory.evaluate(duration_s, &mut end);
         end.qd_rad_s = [0.0; MAX_JOINTS];
@@ -322,7 +368,11 @@ impl Trajectory {
         *out = ReferenceSample::ZERO;
         match self.shape {
             Shape::Hold => *out = self.hold,
-            Shape::Sine { offset_rad, amplitude_rad, omega_rad_s } => {
+            Shape::Sine {
+                offset_rad,
+                amplitude_rad,
+                omega_rad_s,
+            } => {
                 for joint_idx in 0..self.n_joints {
                     let phase = omega_rad_s[joint_idx] * t_s;
                     let amplitude = amplitude_rad[joint_idx];
@@ -341,14 +391,27 @@ impl Trajectory {
                     out.qdd_rad_s2[joint_idx] = span * dds;
                 }
             }
-            Shape::ScaraCircle { link1_m, link2_m, center_m, radius_m, start_angle_rad, elbow_sign } => {
+            Shape::ScaraCircle {
+                link1_m,
+                link2_m,
+                center_m,
+                radius_m,
+                start_angle_rad,
+                elbow_sign,
+            } => {
                 let (s, ds, dds) = quintic_scaling(t_s, self.duration_s);
                 let phase = start_angle_rad + 2.0 * PI * s;
                 let phase_rate = 2.0 * PI * ds;
                 let phase_accel = 2.0 * PI * dds;
                 let (sin_phase, cos_phase) = phase.sin_cos();
-                let x_m = [center_m[0] + radius_m * cos_phase, center_m[1] + radius_m * sin_phase];
-                let xd_m_s = [-radius_m * phase_rate * sin_phase, radius_m * phase_rate * cos_phase];
+                let x_m = [
+                    center_m[0] + radius_m * cos_phase,
+                    center_m[1] + radius_m * sin_phase,
+                ];
+                let xd_m_s = [
+                    -radius_m * phase_rate * sin_phase,
+                    radius_m * phase_rate * cos_phase,
+                ];
                 let xdd_m_s2 = [
                     -radius_m * (phase_accel * sin_phase + phase_rate * phase_rate * cos_phase),
                     radius_m * (phase_accel * cos_phase - phase_rate * phase_rate * sin_phase),
@@ -441,13 +504,19 @@ mod tests {
     #[test]
     fn circle_tip_stays_on_the_circle() {
         let trajectory = paper_circle();
-        let arm = PlanarArm2 { link1_m: 0.35, link2_m: 0.2 };
+        let arm = PlanarArm2 {
+            link1_m: 0.35,
+            link2_m: 0.2,
+        };
         let mut sample = ReferenceSample::ZERO;
         for step_idx in 0..=400 {
             trajectory.sample(step_idx as f64 * 0.01, &mut sample);
             let tip = arm.forward([sample.q_rad[0], sample.q_rad[1]]);
             let radius_m = (tip[0] - 0.35).hypot(tip[1] - 0.2);
-            assert!((radius_m - 0.01).abs() < 1e-12, "radius {radius_m} at step {step_idx}");
+            assert!(
+                (radius_m - 0.01).abs() < 1e-12,
+                "radius {radius_m} at step {step_idx}"
+            );
         }
     }
 
@@ -469,8 +538,11 @@ mod tests {
     fn circle_derivatives_match_finite_differences() {
         let trajectory = paper_circle();
         let h_s = 1e-5;
-        let (mut before, mut at, mut after) =
-            (ReferenceSample::ZERO, ReferenceSample::ZERO, ReferenceSample::ZERO);
+        let (mut before, mut at, mut after) = (
+            ReferenceSample::ZERO,
+            ReferenceSample::ZERO,
+            ReferenceSample::ZERO,
+        );
         for t_s in [0.3, 1.1, 2.0, 2.9, 3.7] {
             trajectory.sample(t_s - h_s, &mut before);
             trajectory.sample(t_s, &mut at);
@@ -479,19 +551,29 @@ mod tests {
                 let qd = (after.q_rad[joint_idx] - before.q_rad[joint_idx]) / (2.0 * h_s);
                 let qdd = (after.qd_rad_s[joint_idx] - before.qd_rad_s[joint_idx]) / (2.0 * h_s);
                 assert!((qd - at.qd_rad_s[joint_idx]).abs() < 1e-7, "qd at {t_s}");
-                assert!((qdd - at.qdd_rad_s2[joint_idx]).abs() < 1e-6, "qdd at {t_s}");
+                assert!(
+                    (qdd - at.qdd_rad_s2[joint_idx]).abs() < 1e-6,
+                    "qdd at {t_s}"
+                );
             }
         }
     }
 
     #[test]
     fn p2p_is_rest_to_rest() {
-        let spec = TrajectorySpec::P2p { from_rad: vec![0.0], to_rad: vec![1.0], duration_s: 2.0 };
+        let spec = TrajectorySpec::P2p {
+            from_rad: vec![0.0],
+            to_rad: vec![1.0],
+            duration_s: 2.0,
+        };
         let trajectory = Trajectory::new(&spec, 1).expect("valid spec");
         let mut mid = ReferenceSample::ZERO;
         trajectory.sample(1.0, &mut mid);
         assert!((mid.q_rad[0] - 0.5).abs() < 1e-12);
-        assert!((mid.qd_rad_s[0] - 0.9375).abs() < 1e-12, "peak velocity 15/8 / T");
+        assert!(
+            (mid.qd_rad_s[0] - 0.9375).abs() < 1e-12,
+            "peak velocity 15/8 / T"
+        );
         let mut end = ReferenceSample::ZERO;
         trajectory.sample(5.0, &mut end);
         assert_eq!((end.q_rad[0], end.qd_rad_s[0]), (1.0, 0.0));
@@ -501,8 +583,15 @@ mod tests {
     fn wrong_lengths_and_bad_values_are_named() {
         let spec = TrajectorySpec::Hold { q_rad: vec![0.0] };
         let error = Trajectory::new(&spec, 2).expect_err("one value for two joints");
-        assert_eq!(error.to_string(), "q_rad has 1 entries, expected 2 (one per joint)");
-        let spec = TrajectorySpec::P2p { from_rad: vec![0.0], to_rad: vec![1.0], duration_s: 0.0 };
+        assert_eq!(
+            error.to_string(),
+            "q_rad has 1 entries, expected 2 (one per joint)"
+        );
+        let spec = TrajectorySpec::P2p {
+            from_rad: vec![0.0],
+            to_rad: vec![1.0],
+            duration_s: 0.0,
+        };
         let error = Trajectory::new(&spec, 1).expect_err("zero duration");
         assert_eq!(error.to_string(), "duration_s = 0 is out of range");
     }
@@ -518,6 +607,9 @@ mod tests {
             start_angle_rad: 0.0,
             elbow: Elbow::Left,
         };
-        assert!(matches!(Trajectory::new(&spec, 2), Err(TrajectoryError::Unreachable { .. })));
+        assert!(matches!(
+            Trajectory::new(&spec, 2),
+            Err(TrajectoryError::Unreachable { .. })
+        ));
     }
 }
