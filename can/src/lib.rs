@@ -1,1 +1,26 @@
-//! CANopen / CiA 402 codec: frames, state machine, scaling. No I/O.
+//! CANopen (CiA 301) and CiA 402 codec for tdcim: frames, protocol encoders/decoders,
+//! unit scaling, bus-load arithmetic and pure frame-in/frames-out state machines for
+//! the CAN master ([`master::Master`]) and an emulated drive ([`emulator::DriveEmulator`]).
+//!
+//! Architecture invariant: this crate does no I/O. No sockets, no clock reads (time is a
+//! `u64` nanosecond argument), no threads, no logging. The cyclic functions of the master
+//! and the emulator do not allocate: they write into caller-provided [`frame::FrameSink`]s
+//! and fixed-capacity state.
+
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+// Tests may unwrap: a panic there is a test failure, not a runtime fault.
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
+pub mod busload;
+pub mod cia402;
+pub mod emcy;
+pub mod frame;
+pub mod nmt;
+pub mod od;
+pub mod pdo;
+pub mod scaling;
+pub mod sdo;
+pub mod sync;
+
+pub use frame::{CanFrame, Cob, FrameBuffer, FrameError, FrameSink, NodeId, SinkFull};
