@@ -38,7 +38,8 @@ pub struct CommandFrame {
     pub flags: u32,
     /// Bit `i` set: joint `i` is enabled (its torque is applied in `MODE_TORQUE`).
     pub joint_enable_mask: u32,
-    _reserved0: u32,
+    // Explicit padding, always 0: the layout has no implicit holes.
+    pub(crate) _reserved0: u32,
     /// Commanded joint torques, Nm; always finite (the daemon never sends a non-finite torque).
     pub torque_nm: [f64; MAX_JOINTS],
 }
@@ -74,6 +75,8 @@ impl CommandFrame {
 
     /// Whether the plant should apply torque to joint `joint_idx`.
     pub const fn is_joint_enabled(&self, joint_idx: usize) -> bool {
-        self.mode == MODE_TORQUE && joint_idx < MAX_JOINTS && self.joint_enable_mask & (1 << joint_idx) != 0
+        self.mode == MODE_TORQUE
+            && joint_idx < MAX_JOINTS
+            && self.joint_enable_mask & (1 << joint_idx) != 0
     }
 }

@@ -124,7 +124,8 @@ pub struct TrajPoint {
     pub qd_rad_s: [f64; MAX_JOINTS],
     /// `POINT_FLAG_*` bits.
     pub flags: u32,
-    _reserved0: u32,
+    // Explicit padding, always 0: the layout has no implicit holes.
+    pub(crate) _reserved0: u32,
 }
 
 impl TrajPoint {
@@ -178,7 +179,8 @@ pub struct ControlParams {
     pub tde_cutoff_hz: f64,
     /// `CONTROLLER_*`.
     pub controller: u32,
-    _reserved0: u32,
+    // Explicit padding, always 0: the layout has no implicit holes.
+    pub(crate) _reserved0: u32,
 }
 
 impl ControlParams {
@@ -424,7 +426,8 @@ pub struct ClientResponse {
     pub reject_code: u32,
     /// Number of valid bytes in `message`.
     pub message_len: u32,
-    _reserved0: u32,
+    // Explicit padding, always 0: the layout has no implicit holes.
+    pub(crate) _reserved0: u32,
     /// Human-readable UTF-8 detail (why rejected, or what was done); use [`Self::message`] /
     /// [`Self::set_message`].
     pub message: [u8; MESSAGE_CAPACITY],
@@ -460,7 +463,12 @@ impl ClientResponse {
 
     /// A rejected response to `request` with `reject_code` and `message` (truncated to
     /// [`MESSAGE_CAPACITY`] bytes at a char boundary).
-    pub fn rejected(request: &ClientRequest, n_joints: u16, reject_code: u32, message: &str) -> Self {
+    pub fn rejected(
+        request: &ClientRequest,
+        n_joints: u16,
+        reject_code: u32,
+        message: &str,
+    ) -> Self {
         let mut response = Self::accepted(request, n_joints);
         response.outcome = RESPONSE_REJECTED;
         response.reject_code = reject_code;

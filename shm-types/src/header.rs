@@ -117,7 +117,10 @@ impl fmt::Display for HeaderError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
             Self::BadMagic { found, expected } => {
-                write!(f, "bad frame magic {found:#010x}, expected {expected:#010x}")
+                write!(
+                    f,
+                    "bad frame magic {found:#010x}, expected {expected:#010x}"
+                )
             }
             Self::VersionMismatch { found, expected } => {
                 write!(f, "shm ABI version {found}, expected {expected}")

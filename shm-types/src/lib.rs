@@ -46,6 +46,8 @@ mod text;
 
 #[cfg(test)]
 mod layout_tests;
+#[cfg(test)]
+mod tests;
 
 pub use command::*;
 pub use control_channel::*;

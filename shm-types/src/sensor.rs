@@ -47,7 +47,8 @@ pub struct SensorFrame {
     pub applied_command_seq: u64,
     /// Plant status bits (`PLANT_*`).
     pub plant_status: u32,
-    _reserved0: u32,
+    // Explicit padding, always 0: the layout has no implicit holes.
+    pub(crate) _reserved0: u32,
     /// Per-joint status bits (`JOINT_STATUS_*`).
     pub joint_status: [u32; MAX_JOINTS],
     /// Joint positions, rad.

@@ -119,7 +119,9 @@ impl fmt::Display for ServiceNameBuf {
 
 impl fmt::Debug for ServiceNameBuf {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_tuple("ServiceNameBuf").field(&self.as_str()).finish()
+        f.debug_tuple("ServiceNameBuf")
+            .field(&self.as_str())
+            .finish()
     }
 }
 

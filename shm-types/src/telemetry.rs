@@ -85,7 +85,8 @@ pub struct TelemetryFrame {
     pub saturated_mask: u32,
     /// Client-chosen id of the trajectory being followed (0: none).
     pub trajectory_id: u32,
-    _reserved0: u32,
+    // Explicit padding, always 0: the layout has no implicit holes.
+    pub(crate) _reserved0: u32,
     /// Time along the active trajectory, s (0 without one).
     pub trajectory_time_s: f64,
     /// Measured joint positions, rad.
