@@ -15,6 +15,7 @@
 pub mod busload;
 pub mod cia402;
 pub mod emcy;
+pub mod emulator;
 pub mod frame;
 pub mod nmt;
 pub mod od;
