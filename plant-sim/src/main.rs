@@ -1,2 +1,278 @@
-//! tdcim-plant-sim binary.
-fn main() {}
+//! `tdcim-plant-sim`: the offline closed-loop simulator (`offline`, `compare`, `tune`) and the
+//! plant process behind shared memory (`serve`).
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use tdcim_control::ControllerKind;
+use tdcim_plant_sim::offline::{self, RunSummary};
+use tdcim_plant_sim::scenario::Scenario;
+
+#[derive(Parser)]
+#[command(name = "tdcim-plant-sim", version, about = "Plant simulator for tdcim: offline closed loop, TDC-vs-TDCIM comparison, Mbar tuning")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run one controller on a scenario, in one process, as fast as the CPU allows.
+    Offline {
+        /// Scenario file (TOML), e.g. scenarios/paper-scara-circle.toml.
+        scenario: PathBuf,
+        /// Controller to run.
+        #[arg(long, default_value = "tdcim", value_parser = parse_kind)]
+        controller: ControllerKind,
+        /// Per-joint Mbar, comma separated (default: the scenario's for this controller).
+        #[arg(long, value_delimiter = ',')]
+        mbar: Option<Vec<f64>>,
+        /// Write one CSV row per control cycle here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run TDC and TDCIM with the scenario's gains and print the Table III analogue.
+    Compare {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// Print JSON: {"scenario", "joints": [{"name", "tdc_max_deg", "tdcim_max_deg", "ratio"}]}.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Search per-joint Mbar minimising the maximum tracking error inside the stable region.
+    Tune {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// Controller to tune.
+        #[arg(long, value_parser = parse_kind)]
+        controller: ControllerKind,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn parse_kind(text: &str) -> Result<ControllerKind, String> {
+    text.parse::<ControllerKind>().map_err(|error| error.to_string())
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Offline { scenario, controller, mbar, out, json } => {
+            run_offline(&scenario, controller, mbar, out, json)
+        }
+        Command::Compare { scenario, json } => run_compare(&scenario, json),
+        Command::Tune { scenario, controller, json } => run_tune(&scenario, controller, json),
+    };
+    if let Err(error) = result {
+        eprintln!("tdcim-plant-sim: error: {error:#}");
+        std::process::exit(1);
+    }
+}
+
+/// A progress bar that appears only once the work has taken longer than a second.
+struct LateProgress {
+    bar: ProgressBar,
+    started: Instant,
+    shown: bool,
+}
+
+impl LateProgress {
+    fn new(message: &'static str) -> LateProgress {
+        let bar = ProgressBar::with_draw_target(Some(1), ProgressDrawTarget::hidden());
+        if let Ok(style) = ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} {elapsed}") {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar.set_message(message);
+        LateProgress { bar, started: Instant::now(), shown: false }
+    }
+
+    fn update(&mut self, done: usize, total: usize) {
+        self.bar.set_length(total as u64);
+        self.bar.set_position(done as u64);
+        if !self.shown && self.started.elapsed() > Duration::from_secs(1) {
+            self.bar.set_draw_target(ProgressDrawTarget::stderr());
+            self.shown = true;
+        }
+    }
+
+    fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+fn load(path: &std::path::Path) -> anyhow::Result<Scenario> {
+    Ok(Scenario::load(path)?)
+}
+
+fn run_offline(
+    path: &std::path::Path,
+    kind: ControllerKind,
+    mbar: Option<Vec<f64>>,
+    out: Option<PathBuf>,
+    json: bool,
+) -> anyhow::Result<()> {
+    let scenario = load(path)?;
+    if let Some(mbar) = &mbar
+        && mbar.len() != scenario.n_joints()
+    {
+        anyhow::bail!(
+            "--mbar has {} values, the scenario has {} joints ({})",
+            mbar.len(),
+            scenario.n_joints(),
+            scenario.joint_names.join(", ")
+        );
+    }
+    let mut writer = match &out {
+        Some(out_path) => {
+            let file = File::create(out_path)
+                .with_context(|| format!("cannot create {}", out_path.display()))?;
+            let mut writer = BufWriter::new(file);
+            offline::write_csv_header(&mut writer, &scenario.joint_names)?;
+            Some(writer)
+        }
+        None => None,
+    };
+    let n_joints = scenario.n_joints();
+    let n_cycles = scenario.n_cycles() as usize;
+    let mut progress = LateProgress::new("simulating");
+    let mut write_error = None;
+    let summary = offline::run(&scenario, kind, mbar.as_deref(), &mut |record| {
+        if let Some(writer) = writer.as_mut()
+            && write_error.is_none()
+            && let Err(error) = offline::write_csv_row(writer, record, n_joints)
+        {
+            write_error = Some(error);
+        }
+        if record.cycle % 256 == 0 {
+            progress.update(record.cycle as usize, n_cycles);
+        }
+    })?;
+    progress.finish();
+    if let Some(error) = write_error {
+        return Err(error).context("writing the CSV");
+    }
+    if let Some(mut writer) = writer {
+        writer.flush().context("writing the CSV")?;
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary_json(&scenario, &summary))?);
+    } else {
+        print_summary(&scenario, &summary);
+        if let Some(out_path) = out {
+            println!("wrote {} rows to {}", summary.n_cycles, out_path.display());
+        }
+    }
+    if summary.diverged {
+        anyhow::bail!("the run diverged (error above 1 rad) after {} cycles", summary.n_cycles);
+    }
+    Ok(())
+}
+
+fn summary_json(scenario: &Scenario, summary: &RunSummary) -> serde_json::Value {
+    serde_json::json!({
+        "scenario": scenario.name,
+        "controller": summary.kind.name(),
+        "mbar": summary.mbar,
+        "cycles": summary.n_cycles,
+        "diverged": summary.diverged,
+        "joints": summary.joints.iter().map(|joint| serde_json::json!({
+            "name": joint.name,
+            "max_error_deg": joint.max_error_rad.to_degrees(),
+            "rms_error_deg": joint.rms_error_rad.to_degrees(),
+            "max_true_error_deg": joint.max_true_error_rad.to_degrees(),
+            "peak_torque_nm": joint.peak_torque_nm,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+fn print_summary(scenario: &Scenario, summary: &RunSummary) {
+    println!(
+        "{} with {} (Mbar {:?}), {} cycles of {} ms",
+        scenario.name,
+        summary.kind.name(),
+        summary.mbar,
+        summary.n_cycles,
+        scenario.period.as_secs_f64() * 1e3
+    );
+    println!("{:<12} {:>14} {:>14} {:>16}", "joint", "max err (deg)", "rms err (deg)", "peak torque (Nm)");
+    for joint in &summary.joints {
+        println!(
+            "{:<12} {:>14.5} {:>14.5} {:>16.4}",
+            joint.name,
+            joint.max_error_rad.to_degrees(),
+            joint.rms_error_rad.to_degrees(),
+            joint.peak_torque_nm
+        );
+    }
+}
+
+fn run_compare(path: &std::path::Path, json: bool) -> anyhow::Result<()> {
+    let scenario = load(path)?;
+    let (comparison, tdc, tdcim) = offline::compare(&scenario)?;
+    if json {
+        println!("{}", serde_json::to_string(&comparison)?);
+        return Ok(());
+    }
+    println!(
+        "{}: maximum tracking error, TDC (Mbar {:?}) vs TDCIM (Mbar {:?})",
+        comparison.scenario, tdc.mbar, tdcim.mbar
+    );
+    println!("{:<12} {:>12} {:>12} {:>12}", "joint", "TDC (deg)", "TDCIM (deg)", "TDCIM/TDC");
+    for row in &comparison.joints {
+        println!(
+            "{:<12} {:>12.5} {:>12.5} {:>11.1} %",
+            row.name,
+            row.tdc_max_deg,
+            row.tdcim_max_deg,
+            row.ratio * 100.0
+        );
+    }
+    for summary in [&tdc, &tdcim] {
+        if summary.diverged {
+            println!("warning: {} diverged after {} cycles", summary.kind.name(), summary.n_cycles);
+        }
+    }
+    Ok(())
+}
+
+fn run_tune(path: &std::path::Path, kind: ControllerKind, json: bool) -> anyhow::Result<()> {
+    let scenario = load(path)?;
+    let mut progress = LateProgress::new("tuning");
+    let report = offline::tune(&scenario, kind, &mut |done, total| progress.update(done, total))?;
+    progress.finish();
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!("{}: {} Mbar tuned over {} offline runs", report.scenario, report.controller, report.n_runs);
+    println!(
+        "{:<12} {:>10} {:>14} {:>12} {:>14} {:>24} {:>24}",
+        "joint", "Mbar", "max err (deg)", "scenario", "max err (deg)", "norm-stable range", "ran without diverging"
+    );
+    for (joint_idx, name) in scenario.joint_names.iter().enumerate() {
+        println!(
+            "{:<12} {:>10.5} {:>14.5} {:>12.5} {:>14.5} {:>11.5} .. {:<10.5} {:>11.5} .. {:<10.5}",
+            name,
+            report.mbar[joint_idx],
+            report.max_error_deg[joint_idx],
+            report.scenario_mbar[joint_idx],
+            report.scenario_max_error_deg[joint_idx],
+            report.norm_stable_range[joint_idx][0],
+            report.norm_stable_range[joint_idx][1],
+            report.simulated_stable_range[joint_idx][0],
+            report.simulated_stable_range[joint_idx][1],
+        );
+    }
+    println!("worst-case || I - M^-1 Mbar || at the optimum: {:.3}", report.worst_norm);
+    Ok(())
+}

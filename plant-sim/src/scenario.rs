@@ -1,0 +1,392 @@
+//! Scenario files: one TOML file names the plant, its friction, the sensor, the trajectory and
+//! the paper's gains. Loading validates everything; every error names the file and the key.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use tdcim_control::trajectory::{Trajectory, TrajectorySpec};
+use tdcim_control::{
+    AccelSource, ControllerConfig, ControllerKind, JointGains, MAX_JOINTS, Nanos, TdcimForm,
+};
+
+use crate::dynamics::RigidBodySpec;
+use crate::friction::FrictionSpec;
+use crate::plant::Plant;
+use crate::sensor::{Sensor, SensorSpec};
+
+/// A scenario file that could not be used.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioError {
+    /// The file.
+    pub path: PathBuf,
+    /// The key at fault (dotted path), when known.
+    pub key: Option<String>,
+    /// What is wrong and what is allowed.
+    pub message: String,
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.key {
+            Some(key) => write!(f, "{}: key `{key}`: {}", self.path.display(), self.message),
+            None => write!(f, "{}: {}", self.path.display(), self.message),
+        }
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScenarioFile {
+    name: String,
+    #[serde(default)]
+    description: String,
+    joints: Vec<String>,
+    run: RunSection,
+    plant: RigidBodySpec,
+    friction: Vec<FrictionSpec>,
+    #[serde(default = "default_sensor")]
+    sensor: SensorSpec,
+    #[serde(default)]
+    initial: InitialSection,
+    trajectory: TrajectorySpec,
+    controller: ControllerSection,
+}
+
+fn default_sensor() -> SensorSpec {
+    SensorSpec {
+        counts_per_rev: None,
+        noise_std_rad: 0.0,
+        seed: 1,
+        velocity: crate::sensor::VelocityMode::Ideal,
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RunSection {
+    period_s: f64,
+    duration_s: f64,
+    #[serde(default = "default_substeps")]
+    substeps: u32,
+}
+
+fn default_substeps() -> u32 {
+    20
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct InitialSection {
+    /// Plant start = reference at t = 0 plus this offset (rad).
+    #[serde(default)]
+    offset_rad: Vec<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ControllerSection {
+    kd: Vec<f64>,
+    kp: Vec<f64>,
+    #[serde(default)]
+    torque_limit_nm: Vec<f64>,
+    #[serde(default)]
+    accel_source: AccelSource,
+    #[serde(default)]
+    tdcim_form: TdcimForm,
+    #[serde(default)]
+    tde_cutoff_hz: Option<f64>,
+    mbar: MbarSection,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MbarSection {
+    tdc: Vec<f64>,
+    tdcim: Vec<f64>,
+    #[serde(default)]
+    pd: Vec<f64>,
+}
+
+/// A loaded, validated scenario.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// Where it came from.
+    pub path: PathBuf,
+    /// Its name.
+    pub name: String,
+    /// One line on what it shows.
+    pub description: String,
+    /// Joint names.
+    pub joint_names: Vec<String>,
+    /// Control period `L`.
+    pub period: Nanos,
+    /// Length of a run.
+    pub duration: Nanos,
+    /// Plant sub-steps per control period.
+    pub substeps: u32,
+    /// Rigid-body model.
+    pub plant: RigidBodySpec,
+    /// Friction per joint.
+    pub friction: Vec<FrictionSpec>,
+    /// Sensor model.
+    pub sensor: SensorSpec,
+    /// Initial offset of the plant from the reference (rad).
+    pub initial_offset_rad: Vec<f64>,
+    /// The reference.
+    pub trajectory_spec: TrajectorySpec,
+    /// Validated reference.
+    pub trajectory: Trajectory,
+    kd: Vec<f64>,
+    kp: Vec<f64>,
+    torque_limit_nm: Vec<f64>,
+    accel_source: AccelSource,
+    tdcim_form: TdcimForm,
+    tde_cutoff_hz: Option<f64>,
+    mbar_tdc: Vec<f64>,
+    mbar_tdcim: Vec<f64>,
+    mbar_pd: Vec<f64>,
+}
+
+impl Scenario {
+    /// Reads and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|error| ScenarioError {
+            path: path.to_path_buf(),
+            key: None,
+            message: format!("cannot read the file: {error}"),
+        })?;
+        Scenario::parse(path, &text)
+    }
+
+    /// Validates a scenario given as text; `path` is only used in messages.
+    pub fn parse(path: &Path, text: &str) -> Result<Scenario, ScenarioError> {
+        let fail = |key: &str, message: String| ScenarioError {
+            path: path.to_path_buf(),
+            key: Some(key.to_string()),
+            message,
+        };
+        let file: ScenarioFile = toml::from_str(text).map_err(|error| ScenarioError {
+            path: path.to_path_buf(),
+            key: None,
+            message: error.to_string().trim_end().replace('\n', "\n  "),
+        })?;
+        let n_joints = file.joints.len();
+        if n_joints == 0 || n_joints > MAX_JOINTS {
+            return Err(fail("joints", format!("{n_joints} joints, expected 1..={MAX_JOINTS}")));
+        }
+        let check_len = |key: &str, values: &[f64], allow_empty: bool| {
+            if (allow_empty && values.is_empty()) || values.len() == n_joints {
+                Ok(())
+            } else {
+                Err(fail(key, format!("{} values, expected {n_joints} (one per joint)", values.len())))
+            }
+        };
+        for (key, values, allow_empty) in [
+            ("controller.kd", &file.controller.kd, false),
+            ("controller.kp", &file.controller.kp, false),
+            ("controller.torque_limit_nm", &file.controller.torque_limit_nm, true),
+            ("controller.mbar.tdc", &file.controller.mbar.tdc, false),
+            ("controller.mbar.tdcim", &file.controller.mbar.tdcim, false),
+            ("controller.mbar.pd", &file.controller.mbar.pd, true),
+            ("initial.offset_rad", &file.initial.offset_rad, true),
+        ] {
+            check_len(key, values, allow_empty)?;
+            if let Some(value) = values.iter().find(|value| !value.is_finite()) {
+                return Err(fail(key, format!("{value} is not a finite number")));
+            }
+        }
+        if file.friction.len() != n_joints {
+            return Err(fail(
+                "friction",
+                format!("{} entries, expected {n_joints} (one [[friction]] per joint)", file.friction.len()),
+            ));
+        }
+        let period = positive_duration(file.run.period_s)
+            .ok_or_else(|| fail("run.period_s", format!("{} must be > 0", file.run.period_s)))?;
+        let duration = positive_duration(file.run.duration_s)
+            .ok_or_else(|| fail("run.duration_s", format!("{} must be > 0", file.run.duration_s)))?;
+        if file.run.substeps < 10 {
+            return Err(fail(
+                "run.substeps",
+                format!("{} is too few, expected at least 10 per control period", file.run.substeps),
+            ));
+        }
+        let trajectory = Trajectory::new(&file.trajectory, n_joints)
+            .map_err(|error| fail("trajectory", error.to_string()))?;
+        let scenario = Scenario {
+            path: path.to_path_buf(),
+            name: file.name,
+            description: file.description,
+            joint_names: file.joints,
+            period,
+            duration,
+            substeps: file.run.substeps,
+            plant: file.plant,
+            friction: file.friction,
+            sensor: file.sensor,
+            initial_offset_rad: file.initial.offset_rad,
+            trajectory_spec: file.trajectory,
+            trajectory,
+            kd: file.controller.kd,
+            kp: file.controller.kp,
+            torque_limit_nm: file.controller.torque_limit_nm,
+            accel_source: file.controller.accel_source,
+            tdcim_form: file.controller.tdcim_form,
+            tde_cutoff_hz: file.controller.tde_cutoff_hz,
+            mbar_tdc: file.controller.mbar.tdc,
+            mbar_tdcim: file.controller.mbar.tdcim,
+            mbar_pd: file.controller.mbar.pd,
+        };
+        // Build every part once so that a bad value fails here, naming its section.
+        scenario.build_plant().map_err(|error| fail("plant", error.to_string()))?;
+        Sensor::new(&scenario.sensor, n_joints).map_err(|error| fail("sensor", error.to_string()))?;
+        for kind in [ControllerKind::Tdc, ControllerKind::Tdcim, ControllerKind::Pd] {
+            scenario
+                .controller_config(kind, None)
+                .validate()
+                .map_err(|error| fail("controller", error.to_string()))?;
+        }
+        Ok(scenario)
+    }
+
+    /// Number of joints.
+    pub fn n_joints(&self) -> usize {
+        self.joint_names.len()
+    }
+
+    /// The scenario's `Mbar` for a controller kind (PD falls back to TDC's).
+    pub fn mbar(&self, kind: ControllerKind) -> &[f64] {
+        match kind {
+            ControllerKind::Tdc => &self.mbar_tdc,
+            ControllerKind::Tdcim => &self.mbar_tdcim,
+            ControllerKind::Pd if self.mbar_pd.is_empty() => &self.mbar_tdc,
+            ControllerKind::Pd => &self.mbar_pd,
+        }
+    }
+
+    /// The controller configuration for a kind, optionally with another `Mbar`.
+    pub fn controller_config(&self, kind: ControllerKind, mbar: Option<&[f64]>) -> ControllerConfig {
+        let mbar = mbar.unwrap_or(self.mbar(kind));
+        let mut config = ControllerConfig::new(kind, mbar);
+        config.tdcim_form = self.tdcim_form;
+        config.accel_source = self.accel_source;
+        config.tde_cutoff_hz = self.tde_cutoff_hz;
+        config.nominal_period = self.period;
+        config.max_dt = Nanos(self.period.0.saturating_mul(50));
+        for joint_idx in 0..self.n_joints() {
+            config.joints[joint_idx] = JointGains {
+                mbar: mbar.get(joint_idx).copied().unwrap_or(f64::NAN),
+                kd: self.kd[joint_idx],
+                kp: self.kp[joint_idx],
+                torque_limit_nm: self
+                    .torque_limit_nm
+                    .get(joint_idx)
+                    .copied()
+                    .unwrap_or(f64::INFINITY),
+            };
+        }
+        config
+    }
+
+    /// A plant in its initial state (reference at t = 0 plus the initial offset).
+    pub fn build_plant(&self) -> Result<Plant, crate::plant::PlantError> {
+        let max_substep = Nanos((self.period.0 / u64::from(self.substeps)).max(1));
+        let mut plant = Plant::new(&self.plant, &self.friction, max_substep)?;
+        let mut start = tdcim_control::trajectory::ReferenceSample::ZERO;
+        self.trajectory.sample(0.0, &mut start);
+        let mut q_rad = start.q_rad;
+        for (q, offset) in q_rad.iter_mut().zip(&self.initial_offset_rad) {
+            *q += offset;
+        }
+        plant.set_state(&q_rad, &start.qd_rad_s);
+        Ok(plant)
+    }
+
+    /// The sensor model.
+    pub fn build_sensor(&self) -> Result<Sensor, crate::plant::PlantError> {
+        Sensor::new(&self.sensor, self.n_joints())
+    }
+
+    /// Number of control cycles in a run.
+    pub fn n_cycles(&self) -> u64 {
+        self.duration.0 / self.period.0
+    }
+}
+
+fn positive_duration(seconds: f64) -> Option<Nanos> {
+    if seconds.is_finite() && seconds > 0.0 {
+        let nanos = Nanos::from_secs_f64(seconds);
+        (nanos.0 > 0).then_some(nanos)
+    } else {
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = r#"
+name = "minimal"
+joints = ["j1"]
+[run]
+period_s = 0.001
+duration_s = 1.0
+[plant]
+model = "arm1dof"
+mass_kg = 1.0
+length_m = 1.0
+[[friction]]
+kind = "none"
+[trajectory]
+kind = "hold"
+q_rad = [0.0]
+[controller]
+kd = [20.0]
+kp = [100.0]
+[controller.mbar]
+tdc = [1.0]
+tdcim = [0.5]
+"#;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse(Path::new("test.toml"), text)
+    }
+
+    #[test]
+    fn minimal_scenario_loads() {
+        let scenario = parse(MINIMAL).expect("valid");
+        assert_eq!(scenario.n_cycles(), 1000);
+        assert_eq!(scenario.mbar(ControllerKind::Pd), &[1.0]);
+    }
+
+    #[test]
+    fn unknown_key_names_key_and_file() {
+        let text = MINIMAL.replace("duration_s = 1.0", "duration_s = 1.0\nspeed = 3");
+        let message = parse(&text).expect_err("unknown key").to_string();
+        assert!(message.starts_with("test.toml: "), "{message}");
+        assert!(message.contains("unknown field `speed`"), "{message}");
+    }
+
+    #[test]
+    fn bad_values_name_the_key() {
+        let text = MINIMAL.replace("kd = [20.0]", "kd = [20.0, 3.0]");
+        assert_eq!(
+            parse(&text).expect_err("two gains").to_string(),
+            "test.toml: key `controller.kd`: 2 values, expected 1 (one per joint)"
+        );
+        let text = MINIMAL.replace("period_s = 0.001", "period_s = -0.001");
+        assert_eq!(
+            parse(&text).expect_err("negative period").to_string(),
+            "test.toml: key `run.period_s`: -0.001 must be > 0"
+        );
+        let text = MINIMAL.replace("tdcim = [0.5]", "tdcim = [0.0]");
+        assert_eq!(
+            parse(&text).expect_err("zero mbar").to_string(),
+            "test.toml: key `controller`: joint 0: mbar = 0 is invalid, expected a finite number > 0"
+        );
+    }
+}
