@@ -272,6 +272,7 @@ impl InertiaModel for RigidBody {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

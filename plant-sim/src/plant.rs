@@ -31,8 +31,8 @@
 //! # Zero crossing
 //!
 //! A slipping joint whose model can hold it and whose velocity changes sign within a sub-step
-//! is stopped at exactly `v = 0` for the rest of that sub-step (its position advances by
-//! nothing in the crossing sub-step's second half — an error of at most `h |q'|` ~ `h^2 |q''|`).
+//! ends that sub-step at exactly `v = 0` with its position unchanged (the position error is
+//! below `h |q'(start)| <= h^2 |q''|`, ~1e-9 rad at h = 10 µs and 10 rad/s^2).
 //! The next sub-step sees it as a candidate: it sticks when the net torque is within the
 //! holding level (`T_slip` for plain Coulomb, `T_max` for Karnopp) or breaks away in the
 //! direction of the net torque. This keeps Coulomb friction from chattering around zero and
@@ -429,6 +429,7 @@ fn solve_modes(
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use crate::dynamics::{Arm1DofParams, ScaraParams};
@@ -544,15 +545,38 @@ mod tests {
             }
         }
         let stop_ms = stop_ms.expect("joint never stuck");
-        // Enters the 1e-3 band 10 ms before v = 0.
-        assert!((985..=1000).contains(&stop_ms), "stopped at {stop_ms} ms");
+        // Enters the 1e-3 rad/s band 10 ms before v would reach 0 (t = 0.99 s).
+        assert!((990..=992).contains(&stop_ms), "stopped at {stop_ms} ms");
         let s = *plant.state();
         assert_eq!(s.qd_rad_s[0], 0.0);
-        assert!((s.q_rad[0] - 0.05).abs() < 1e-4, "q {}", s.q_rad[0]);
+        // q = (v0^2 - alpha^2) / (2 a) = 0.049995 rad.
+        assert!((s.q_rad[0] - 0.049995).abs() < 1e-5, "q {}", s.q_rad[0]);
         assert!((s.friction_nm[0] - 4.9).abs() < 1e-12);
         // Stays put.
         run(&mut plant, &tau, 1000);
         assert_eq!(plant.state().q_rad[0], s.q_rad[0]);
+    }
+
+    #[test]
+    fn karnopp_joint_cannot_jump_over_a_narrow_band() {
+        // Band 1e-6 rad/s, deceleration 5 rad/s^2: 5e-5 rad/s per 10 us sub-step, 50x the band.
+        let narrow = FrictionSpec::Karnopp {
+            static_nm: 10.0,
+            slip_nm: 5.0,
+            zero_band_rad_s: 1e-6,
+            viscous_nm_s_rad: 0.0,
+        };
+        let mut plant = Plant::new(&arm(0.0), &[narrow], SUB).unwrap();
+        // Not a whole number of velocity decrements, so no sub-step lands inside the band.
+        let v0 = 0.1 + 1.7e-5;
+        plant.set_state(&joints(&[0.0]), &joints(&[v0]));
+        run(&mut plant, &joints(&[0.0]), 30);
+        let s = *plant.state();
+        assert_eq!(s.stuck_mask, 1);
+        assert_eq!(s.qd_rad_s[0], 0.0);
+        // q = v0^2 / (2 a) ~ 1e-3 rad, within one sub-step of travel.
+        let q_stop = v0 * v0 / 10.0;
+        assert!((s.q_rad[0] - q_stop).abs() < 1e-6, "q {}", s.q_rad[0]);
     }
 
     #[test]
@@ -625,9 +649,9 @@ mod tests {
         // Holding friction of joint 2 = -M21 a1 - c sin(q2) v1^2, under its 0.1 Nm level.
         let bias = plant.body().bias_torque(&s.q_rad, &s.qd_rad_s);
         let expected_hold = -m[1][0] * a1 - bias[1];
-        // bias from the end-of-step velocity vs. the last sub-step's: within 1e-5 Nm.
+        // Bias from the end-of-step velocity vs. the last sub-step's start: measured 7.5e-8 Nm.
         assert!(
-            (s.friction_nm[1] - expected_hold).abs() < 1e-5,
+            (s.friction_nm[1] - expected_hold).abs() < 1e-6,
             "{} vs {expected_hold}",
             s.friction_nm[1]
         );
@@ -688,8 +712,8 @@ mod tests {
             let e = plant.body().kinetic_energy_j(&s.q_rad, &s.qd_rad_s);
             worst = worst.max((e - e0).abs() / e0);
         }
-        // 2 s, 10 us sub-steps, elbow swinging through several turns: relative error < 1e-4.
-        assert!(worst < 1e-4, "relative energy error {worst}");
+        // 2 s, 10 us sub-steps, the elbow turning by ~4 rad: measured 1.7e-6, bound 1e-5.
+        assert!(worst < 1e-5, "relative energy error {worst}");
         assert!(plant.state().q_rad[1] != 0.3);
     }
 
@@ -707,8 +731,8 @@ mod tests {
             plant.advance(&[0.0; MAX_JOINTS], MS);
             worst = worst.max((energy(plant.state()) - e0).abs());
         }
-        // Swing amplitude ~ 2 rad, energy scale m g l = 9.81 J: absolute error < 1e-3 J.
-        assert!(worst < 1e-3, "energy error {worst} J");
+        // Swing amplitude ~2 rad, energy scale m g l = 9.81 J: measured 1.9e-4 J, bound 5e-4 J.
+        assert!(worst < 5e-4, "energy error {worst} J");
     }
 
     fn trajectory_bits(plant: &mut Plant) -> Vec<u64> {

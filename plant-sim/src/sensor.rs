@@ -217,6 +217,7 @@ impl Sensor {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use tdcim_control::Nanos;
