@@ -14,7 +14,11 @@ use tdcim_plant_sim::offline::{self, RunSummary};
 use tdcim_plant_sim::scenario::Scenario;
 
 #[derive(Parser)]
-#[command(name = "tdcim-plant-sim", version, about = "Plant simulator for tdcim: offline closed loop, TDC-vs-TDCIM comparison, Mbar tuning")]
+#[command(
+    name = "tdcim-plant-sim",
+    version,
+    about = "Plant simulator for tdcim: offline closed loop, TDC-vs-TDCIM comparison, Mbar tuning"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -61,17 +65,26 @@ enum Command {
 }
 
 fn parse_kind(text: &str) -> Result<ControllerKind, String> {
-    text.parse::<ControllerKind>().map_err(|error| error.to_string())
+    text.parse::<ControllerKind>()
+        .map_err(|error| error.to_string())
 }
 
 fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Offline { scenario, controller, mbar, out, json } => {
-            run_offline(&scenario, controller, mbar, out, json)
-        }
+        Command::Offline {
+            scenario,
+            controller,
+            mbar,
+            out,
+            json,
+        } => run_offline(&scenario, controller, mbar, out, json),
         Command::Compare { scenario, json } => run_compare(&scenario, json),
-        Command::Tune { scenario, controller, json } => run_tune(&scenario, controller, json),
+        Command::Tune {
+            scenario,
+            controller,
+            json,
+        } => run_tune(&scenario, controller, json),
     };
     if let Err(error) = result {
         eprintln!("tdcim-plant-sim: error: {error:#}");
@@ -93,7 +106,11 @@ impl LateProgress {
             bar.set_style(style.progress_chars("=> "));
         }
         bar.set_message(message);
-        LateProgress { bar, started: Instant::now(), shown: false }
+        LateProgress {
+            bar,
+            started: Instant::now(),
+            shown: false,
+        }
     }
 
     fn update(&mut self, done: usize, total: usize) {
@@ -165,7 +182,10 @@ fn run_offline(
         writer.flush().context("writing the CSV")?;
     }
     if json {
-        println!("{}", serde_json::to_string_pretty(&summary_json(&scenario, &summary))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&summary_json(&scenario, &summary))?
+        );
     } else {
         print_summary(&scenario, &summary);
         if let Some(out_path) = out {
@@ -173,7 +193,10 @@ fn run_offline(
         }
     }
     if summary.diverged {
-        anyhow::bail!("the run diverged (error above 1 rad) after {} cycles", summary.n_cycles);
+        anyhow::bail!(
+            "the run diverged (error above 1 rad) after {} cycles",
+            summary.n_cycles
+        );
     }
     Ok(())
 }
@@ -204,7 +227,10 @@ fn print_summary(scenario: &Scenario, summary: &RunSummary) {
         summary.n_cycles,
         scenario.period.as_secs_f64() * 1e3
     );
-    println!("{:<12} {:>14} {:>14} {:>16}", "joint", "max err (deg)", "rms err (deg)", "peak torque (Nm)");
+    println!(
+        "{:<12} {:>14} {:>14} {:>16}",
+        "joint", "max err (deg)", "rms err (deg)", "peak torque (Nm)"
+    );
     for joint in &summary.joints {
         println!(
             "{:<12} {:>14.5} {:>14.5} {:>16.4}",
@@ -227,7 +253,10 @@ fn run_compare(path: &std::path::Path, json: bool) -> anyhow::Result<()> {
         "{}: maximum tracking error, TDC (Mbar {:?}) vs TDCIM (Mbar {:?})",
         comparison.scenario, tdc.mbar, tdcim.mbar
     );
-    println!("{:<12} {:>12} {:>12} {:>12}", "joint", "TDC (deg)", "TDCIM (deg)", "TDCIM/TDC");
+    println!(
+        "{:<12} {:>12} {:>12} {:>12}",
+        "joint", "TDC (deg)", "TDCIM (deg)", "TDCIM/TDC"
+    );
     for row in &comparison.joints {
         println!(
             "{:<12} {:>12.5} {:>12.5} {:>11.1} %",
@@ -239,7 +268,11 @@ fn run_compare(path: &std::path::Path, json: bool) -> anyhow::Result<()> {
     }
     for summary in [&tdc, &tdcim] {
         if summary.diverged {
-            println!("warning: {} diverged after {} cycles", summary.kind.name(), summary.n_cycles);
+            println!(
+                "warning: {} diverged after {} cycles",
+                summary.kind.name(),
+                summary.n_cycles
+            );
         }
     }
     Ok(())
@@ -248,16 +281,27 @@ fn run_compare(path: &std::path::Path, json: bool) -> anyhow::Result<()> {
 fn run_tune(path: &std::path::Path, kind: ControllerKind, json: bool) -> anyhow::Result<()> {
     let scenario = load(path)?;
     let mut progress = LateProgress::new("tuning");
-    let report = offline::tune(&scenario, kind, &mut |done, total| progress.update(done, total))?;
+    let report = offline::tune(&scenario, kind, &mut |done, total| {
+        progress.update(done, total)
+    })?;
     progress.finish();
     if json {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
-    println!("{}: {} Mbar tuned over {} offline runs", report.scenario, report.controller, report.n_runs);
+    println!(
+        "{}: {} Mbar tuned over {} offline runs",
+        report.scenario, report.controller, report.n_runs
+    );
     println!(
         "{:<12} {:>10} {:>14} {:>12} {:>14} {:>24} {:>24}",
-        "joint", "Mbar", "max err (deg)", "scenario", "max err (deg)", "norm-stable range", "ran without diverging"
+        "joint",
+        "Mbar",
+        "max err (deg)",
+        "scenario",
+        "max err (deg)",
+        "norm-stable range",
+        "ran without diverging"
     );
     for (joint_idx, name) in scenario.joint_names.iter().enumerate() {
         println!(
@@ -273,6 +317,9 @@ fn run_tune(path: &std::path::Path, kind: ControllerKind, json: bool) -> anyhow:
             report.simulated_stable_range[joint_idx][1],
         );
     }
-    println!("worst-case || I - M^-1 Mbar || at the optimum: {:.3}", report.worst_norm);
+    println!(
+        "worst-case || I - M^-1 Mbar || at the optimum: {:.3}",
+        report.worst_norm
+    );
     Ok(())
 }

@@ -42,7 +42,11 @@ impl Rig {
         let plant = scenario.build_plant()?;
         let mut sensor = scenario.build_sensor()?;
         sensor.reset(plant.state());
-        Ok(Rig { plant, sensor, period: scenario.period })
+        Ok(Rig {
+            plant,
+            sensor,
+            period: scenario.period,
+        })
     }
 
     /// Reads the sensors; `dt` is the time since the previous reading.
@@ -123,7 +127,10 @@ pub struct RunSummary {
 impl RunSummary {
     /// The worst measured error over all joints (rad).
     pub fn worst_error_rad(&self) -> f64 {
-        self.joints.iter().map(|joint| joint.max_error_rad).fold(0.0, f64::max)
+        self.joints
+            .iter()
+            .map(|joint| joint.max_error_rad)
+            .fold(0.0, f64::max)
     }
 }
 
@@ -165,11 +172,18 @@ pub fn run(
     let mut cycles_run = 0;
     for cycle in 0..n_cycles {
         let measurement = rig.measure(period);
-        scenario.trajectory.sample(measurement.t.as_secs_f64(), &mut reference);
+        scenario
+            .trajectory
+            .sample(measurement.t.as_secs_f64(), &mut reference);
         fill_input(&mut input, &measurement, &reference, period);
         controller.step(&input, &mut output);
         let q_true_rad = rig.state().q_rad;
-        on_cycle(&CycleRecord { cycle, input, output, q_true_rad });
+        on_cycle(&CycleRecord {
+            cycle,
+            input,
+            output,
+            q_true_rad,
+        });
         cycles_run += 1;
         for (joint_idx, joint) in joints.iter_mut().enumerate() {
             let error_rad = output.diag.e_rad[joint_idx];
@@ -190,7 +204,13 @@ pub fn run(
     for (joint_idx, joint) in joints.iter_mut().enumerate().take(n_joints) {
         joint.rms_error_rad = (sum_sq[joint_idx] / cycles_run.max(1) as f64).sqrt();
     }
-    Ok(RunSummary { kind, mbar: config.mbar()[..n_joints].to_vec(), n_cycles: cycles_run, diverged, joints })
+    Ok(RunSummary {
+        kind,
+        mbar: config.mbar()[..n_joints].to_vec(),
+        n_cycles: cycles_run,
+        diverged,
+        joints,
+    })
 }
 
 /// Builds the controller input of one cycle.
@@ -213,8 +233,15 @@ pub fn fill_input(
 pub fn write_csv_header(out: &mut dyn Write, joint_names: &[String]) -> std::io::Result<()> {
     write!(out, "t_s")?;
     for name in joint_names {
-        for column in ["q_rad", "qd_rad_s", "q_des_rad", "e_rad", "tau_nm", "hhat_nm", "eps_rad_s2"]
-        {
+        for column in [
+            "q_rad",
+            "qd_rad_s",
+            "q_des_rad",
+            "e_rad",
+            "tau_nm",
+            "hhat_nm",
+            "eps_rad_s2",
+        ] {
             write!(out, ",{column}_{name}")?;
         }
     }
@@ -223,7 +250,11 @@ pub fn write_csv_header(out: &mut dyn Write, joint_names: &[String]) -> std::io:
 
 /// Writes one CSV row. Floats use Rust's shortest round-trip form, so equal runs give equal
 /// bytes and the file reads back to the exact values.
-pub fn write_csv_row(out: &mut dyn Write, record: &CycleRecord, n_joints: usize) -> std::io::Result<()> {
+pub fn write_csv_row(
+    out: &mut dyn Write,
+    record: &CycleRecord,
+    n_joints: usize,
+) -> std::io::Result<()> {
     write!(out, "{}", record.input.now.as_secs_f64())?;
     for joint_idx in 0..n_joints {
         write!(
@@ -282,7 +313,14 @@ pub fn compare(scenario: &Scenario) -> anyhow::Result<(Comparison, RunSummary, R
             }
         })
         .collect();
-    Ok((Comparison { scenario: scenario.name.clone(), joints }, tdc, tdcim))
+    Ok((
+        Comparison {
+            scenario: scenario.name.clone(),
+            joints,
+        },
+        tdc,
+        tdcim,
+    ))
 }
 
 /// The result of tuning `Mbar` for one controller.
@@ -312,14 +350,20 @@ pub struct TuneReport {
 }
 
 /// The joint-space box the trajectory visits, with a margin, as a grid for the stability check.
-pub fn trajectory_grid(scenario: &Scenario, margin_rad: f64, points_per_joint: usize) -> WorkspaceGrid {
+pub fn trajectory_grid(
+    scenario: &Scenario,
+    margin_rad: f64,
+    points_per_joint: usize,
+) -> WorkspaceGrid {
     let n_joints = scenario.n_joints();
     let mut lower_rad = vec![f64::INFINITY; n_joints];
     let mut upper_rad = vec![f64::NEG_INFINITY; n_joints];
     let mut sample = ReferenceSample::ZERO;
     let duration_s = scenario.duration.as_secs_f64();
     for sample_idx in 0..=200 {
-        scenario.trajectory.sample(duration_s * sample_idx as f64 / 200.0, &mut sample);
+        scenario
+            .trajectory
+            .sample(duration_s * sample_idx as f64 / 200.0, &mut sample);
         for joint_idx in 0..n_joints {
             lower_rad[joint_idx] = lower_rad[joint_idx].min(sample.q_rad[joint_idx]);
             upper_rad[joint_idx] = upper_rad[joint_idx].max(sample.q_rad[joint_idx]);
@@ -329,7 +373,11 @@ pub fn trajectory_grid(scenario: &Scenario, margin_rad: f64, points_per_joint: u
         lower_rad[joint_idx] -= margin_rad;
         upper_rad[joint_idx] += margin_rad;
     }
-    WorkspaceGrid { lower_rad, upper_rad, points_per_joint }
+    WorkspaceGrid {
+        lower_rad,
+        upper_rad,
+        points_per_joint,
+    }
 }
 
 /// Searches per-joint `Mbar` minimising the worst maximum tracking error, inside the region
@@ -340,7 +388,9 @@ pub fn tune(
     progress: &mut dyn FnMut(usize, usize),
 ) -> anyhow::Result<TuneReport> {
     let n_joints = scenario.n_joints();
-    let body = scenario.build_plant().map_err(|error| anyhow::anyhow!("{error}"))?;
+    let body = scenario
+        .build_plant()
+        .map_err(|error| anyhow::anyhow!("{error}"))?;
     let grid = trajectory_grid(scenario, 0.1, 25);
     let scenario_mbar = scenario.mbar(kind).to_vec();
     let baseline = run(scenario, kind, Some(&scenario_mbar), &mut |_| {})?;
@@ -352,7 +402,11 @@ pub fn tune(
     progress(n_runs, expected_runs);
 
     let mut best_mbar = scenario_mbar.clone();
-    let mut best_score = if baseline.diverged { f64::INFINITY } else { baseline.worst_error_rad() };
+    let mut best_score = if baseline.diverged {
+        f64::INFINITY
+    } else {
+        baseline.worst_error_rad()
+    };
     let mut simulated_range = vec![[f64::INFINITY, 0.0]; n_joints];
     let mut norm_range = vec![[0.0, 0.0]; n_joints];
     let evaluate = |mbar: &[f64], n_runs: &mut usize| -> anyhow::Result<(f64, bool)> {
@@ -384,10 +438,7 @@ pub fn tune(
                     scores[candidate_idx] = score;
                 }
             }
-            let Some((best_idx, _)) = scores
-                .iter()
-                .enumerate()
-                .min_by(|a, b| a.1.total_cmp(b.1))
+            let Some((best_idx, _)) = scores.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))
             else {
                 continue;
             };
@@ -409,7 +460,11 @@ pub fn tune(
                 let (score, diverged) = evaluate(&trial, &mut n_runs)?;
                 progress(n_runs, expected_runs);
                 if !diverged && score < local_best.1 {
-                    if probe < local_best.0 { bracket_high = local_best.0 } else { bracket_low = local_best.0 }
+                    if probe < local_best.0 {
+                        bracket_high = local_best.0
+                    } else {
+                        bracket_low = local_best.0
+                    }
                     local_best = (probe, score);
                 } else if probe < local_best.0 {
                     bracket_low = probe;
@@ -431,7 +486,11 @@ pub fn tune(
         scenario: scenario.name.clone(),
         controller: kind.name().to_string(),
         mbar: best_mbar,
-        max_error_deg: best.joints.iter().map(|joint| joint.max_error_rad.to_degrees()).collect(),
+        max_error_deg: best
+            .joints
+            .iter()
+            .map(|joint| joint.max_error_rad.to_degrees())
+            .collect(),
         scenario_mbar,
         scenario_max_error_deg: baseline
             .joints

@@ -175,19 +175,32 @@ impl Scenario {
         })?;
         let n_joints = file.joints.len();
         if n_joints == 0 || n_joints > MAX_JOINTS {
-            return Err(fail("joints", format!("{n_joints} joints, expected 1..={MAX_JOINTS}")));
+            return Err(fail(
+                "joints",
+                format!("{n_joints} joints, expected 1..={MAX_JOINTS}"),
+            ));
         }
         let check_len = |key: &str, values: &[f64], allow_empty: bool| {
             if (allow_empty && values.is_empty()) || values.len() == n_joints {
                 Ok(())
             } else {
-                Err(fail(key, format!("{} values, expected {n_joints} (one per joint)", values.len())))
+                Err(fail(
+                    key,
+                    format!(
+                        "{} values, expected {n_joints} (one per joint)",
+                        values.len()
+                    ),
+                ))
             }
         };
         for (key, values, allow_empty) in [
             ("controller.kd", &file.controller.kd, false),
             ("controller.kp", &file.controller.kp, false),
-            ("controller.torque_limit_nm", &file.controller.torque_limit_nm, true),
+            (
+                "controller.torque_limit_nm",
+                &file.controller.torque_limit_nm,
+                true,
+            ),
             ("controller.mbar.tdc", &file.controller.mbar.tdc, false),
             ("controller.mbar.tdcim", &file.controller.mbar.tdcim, false),
             ("controller.mbar.pd", &file.controller.mbar.pd, true),
@@ -201,17 +214,27 @@ impl Scenario {
         if file.friction.len() != n_joints {
             return Err(fail(
                 "friction",
-                format!("{} entries, expected {n_joints} (one [[friction]] per joint)", file.friction.len()),
+                format!(
+                    "{} entries, expected {n_joints} (one [[friction]] per joint)",
+                    file.friction.len()
+                ),
             ));
         }
         let period = positive_duration(file.run.period_s)
             .ok_or_else(|| fail("run.period_s", format!("{} must be > 0", file.run.period_s)))?;
-        let duration = positive_duration(file.run.duration_s)
-            .ok_or_else(|| fail("run.duration_s", format!("{} must be > 0", file.run.duration_s)))?;
+        let duration = positive_duration(file.run.duration_s).ok_or_else(|| {
+            fail(
+                "run.duration_s",
+                format!("{} must be > 0", file.run.duration_s),
+            )
+        })?;
         if file.run.substeps < 10 {
             return Err(fail(
                 "run.substeps",
-                format!("{} is too few, expected at least 10 per control period", file.run.substeps),
+                format!(
+                    "{} is too few, expected at least 10 per control period",
+                    file.run.substeps
+                ),
             ));
         }
         let trajectory = Trajectory::new(&file.trajectory, n_joints)
@@ -241,9 +264,16 @@ impl Scenario {
             mbar_pd: file.controller.mbar.pd,
         };
         // Build every part once so that a bad value fails here, naming its section.
-        scenario.build_plant().map_err(|error| fail("plant", error.to_string()))?;
-        Sensor::new(&scenario.sensor, n_joints).map_err(|error| fail("sensor", error.to_string()))?;
-        for kind in [ControllerKind::Tdc, ControllerKind::Tdcim, ControllerKind::Pd] {
+        scenario
+            .build_plant()
+            .map_err(|error| fail("plant", error.to_string()))?;
+        Sensor::new(&scenario.sensor, n_joints)
+            .map_err(|error| fail("sensor", error.to_string()))?;
+        for kind in [
+            ControllerKind::Tdc,
+            ControllerKind::Tdcim,
+            ControllerKind::Pd,
+        ] {
             scenario
                 .controller_config(kind, None)
                 .validate()
@@ -268,7 +298,11 @@ impl Scenario {
     }
 
     /// The controller configuration for a kind, optionally with another `Mbar`.
-    pub fn controller_config(&self, kind: ControllerKind, mbar: Option<&[f64]>) -> ControllerConfig {
+    pub fn controller_config(
+        &self,
+        kind: ControllerKind,
+        mbar: Option<&[f64]>,
+    ) -> ControllerConfig {
         let mbar = mbar.unwrap_or(self.mbar(kind));
         let mut config = ControllerConfig::new(kind, mbar);
         config.tdcim_form = self.tdcim_form;
