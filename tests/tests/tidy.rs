@@ -23,7 +23,8 @@ fn rust_files(dir: &Path, found: &mut Vec<PathBuf>) {
 }
 
 fn workspace_files() -> Vec<PathBuf> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let manifest_dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let root = manifest_dir.parent().unwrap_or(manifest_dir).to_path_buf();
     let mut found = Vec::new();
     for crate_dir in [
         "control",
@@ -62,11 +63,14 @@ fn every_rust_file_starts_with_a_module_doc_line() {
 
 #[test]
 fn unsafe_code_lives_only_in_the_daemon_sys_module_and_test_allocators() {
+    let manifest_dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let root = manifest_dir.parent().unwrap_or(manifest_dir).to_path_buf();
     let offenders: Vec<String> = workspace_files()
         .iter()
         .filter(|path| {
             let text = std::fs::read_to_string(path).unwrap_or_default();
-            let is_allowed = path.components().any(|part| {
+            let relative = path.strip_prefix(&root).unwrap_or(path);
+            let is_allowed = relative.components().any(|part| {
                 let part = part.as_os_str();
                 part == "sys.rs" || part == "sys" || part == "tests" || part == "benches"
             }) || text.contains("#[global_allocator]");
