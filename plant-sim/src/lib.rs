@@ -5,6 +5,7 @@
 //! Nothing here reads a clock or sleeps: simulated time advances only through
 //! [`plant::Plant::advance`], so every run is deterministic.
 #![forbid(unsafe_code)]
+#![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod dynamics;
 pub mod friction;

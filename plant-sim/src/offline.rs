@@ -192,7 +192,7 @@ pub fn run(
             joint.max_true_error_rad = joint.max_true_error_rad.max(true_error_rad.abs());
             joint.peak_torque_nm = joint.peak_torque_nm.max(output.tau_nm[joint_idx].abs());
             sum_sq[joint_idx] += error_rad * error_rad;
-            if !(error_rad.abs() < DIVERGED_ERROR_RAD) {
+            if error_rad.is_nan() || error_rad.abs() >= DIVERGED_ERROR_RAD {
                 diverged = true;
             }
         }
