@@ -17,11 +17,13 @@ pub mod cia402;
 pub mod emcy;
 pub mod emulator;
 pub mod frame;
+pub mod master;
 pub mod nmt;
 pub mod od;
 pub mod pdo;
 pub mod scaling;
 pub mod sdo;
+pub mod sim_bus;
 pub mod sync;
 
 pub use frame::{CanFrame, Cob, FrameBuffer, FrameError, FrameSink, NodeId, SinkFull};
