@@ -400,7 +400,7 @@ mod tests {
     #[test]
     fn drive_transitions_follow_the_cia402_table() {
         let cases = [
-            // (from, controlword, to, transition number)
+            // (from, controlword, to); the CiA 402 transition number is in the comment.
             (S::SwitchOnDisabled, 0x06, S::ReadyToSwitchOn), // 2
             (S::ReadyToSwitchOn, 0x07, S::SwitchedOn),       // 3
             (S::SwitchedOn, 0x0F, S::OperationEnabled),      // 4
