@@ -1,12 +1,12 @@
 //! Cost of one controller step (TDC, TDCIM direct, TDCIM internal model) at 1 to 16 joints.
 //! Goal (issue 8): at most 1 us at 12 joints.
 
-use criterion::{BenchmarkId, Criterion, black_box, criterion_group, criterion_main};
+use criterion::{BenchmarkId, Criterion, black_box, criterion_main};
 use tdcim_control::{
     Controller, ControllerConfig, ControllerKind, Nanos, StepInput, StepOutput, TdcimForm,
 };
 
-fn bench_step(c: &mut Criterion) {
+pub(crate) fn bench_step(c: &mut Criterion) {
     let mut group = c.benchmark_group("controller_step");
     for (label, kind, form) in [
         ("tdc", ControllerKind::Tdc, TdcimForm::Direct),
@@ -43,5 +43,9 @@ fn bench_step(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_step);
-criterion_main!(benches);
+mod group {
+    //! The criterion entry points (a module so the generated function can carry no docs).
+    #![allow(missing_docs)]
+    criterion::criterion_group!(benches, super::bench_step);
+}
+criterion_main!(group::benches);
