@@ -220,19 +220,31 @@ impl Scenario {
                 ),
             ));
         }
-        let period = positive_duration(file.run.period_s)
-            .ok_or_else(|| fail("run.period_s", format!("{} must be > 0", file.run.period_s)))?;
-        let duration = positive_duration(file.run.duration_s).ok_or_else(|| {
-            fail(
-                "run.duration_s",
-                format!("{} must be > 0", file.run.duration_s),
-            )
-        })?;
-        if file.run.substeps < 10 {
+        let period =
+            duration_within(file.run.period_s, MIN_PERIOD_S, MAX_PERIOD_S).ok_or_else(|| {
+                fail(
+                    "run.period_s",
+                    format!(
+                        "{} is out of range, expected {MIN_PERIOD_S} to {MAX_PERIOD_S} s",
+                        file.run.period_s
+                    ),
+                )
+            })?;
+        let duration = duration_within(file.run.duration_s, file.run.period_s, MAX_DURATION_S)
+            .ok_or_else(|| {
+                fail(
+                    "run.duration_s",
+                    format!(
+                        "{} is out of range, expected one period to {MAX_DURATION_S} s",
+                        file.run.duration_s
+                    ),
+                )
+            })?;
+        if !(MIN_SUBSTEPS..=MAX_SUBSTEPS).contains(&file.run.substeps) {
             return Err(fail(
                 "run.substeps",
                 format!(
-                    "{} is too few, expected at least 10 per control period",
+                    "{} is out of range, expected {MIN_SUBSTEPS} to {MAX_SUBSTEPS} per control period",
                     file.run.substeps
                 ),
             ));
@@ -350,13 +362,20 @@ impl Scenario {
     }
 }
 
-fn positive_duration(seconds: f64) -> Option<Nanos> {
-    if seconds.is_finite() && seconds > 0.0 {
-        let nanos = Nanos::from_secs_f64(seconds);
-        (nanos.0 > 0).then_some(nanos)
-    } else {
-        None
-    }
+/// Shortest control period a scenario may use (s).
+const MIN_PERIOD_S: f64 = 1e-5;
+/// Longest control period (s).
+const MAX_PERIOD_S: f64 = 1.0;
+/// Longest run (s): an hour of simulated time.
+const MAX_DURATION_S: f64 = 3600.0;
+/// Fewest plant sub-steps per control period.
+const MIN_SUBSTEPS: u32 = 10;
+/// Most plant sub-steps per control period.
+const MAX_SUBSTEPS: u32 = 10_000;
+
+fn duration_within(seconds: f64, min_s: f64, max_s: f64) -> Option<Nanos> {
+    (seconds.is_finite() && seconds >= min_s && seconds <= max_s)
+        .then(|| Nanos::from_secs_f64(seconds))
 }
 
 #[cfg(test)]
@@ -415,7 +434,7 @@ tdcim = [0.5]
         let text = MINIMAL.replace("period_s = 0.001", "period_s = -0.001");
         assert_eq!(
             parse(&text).expect_err("negative period").to_string(),
-            "test.toml: key `run.period_s`: -0.001 must be > 0"
+            "test.toml: key `run.period_s`: -0.001 is out of range, expected 0.00001 to 1 s"
         );
         let text = MINIMAL.replace("tdcim = [0.5]", "tdcim = [0.0]");
         assert_eq!(
