@@ -14,6 +14,7 @@
 mod config;
 mod controller;
 mod filter;
+pub mod spline;
 pub mod stability;
 pub mod trajectory;
 
