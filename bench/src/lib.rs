@@ -1,0 +1,1 @@
+//! Reference measurements used by `bench/run`; the code is in the binaries.
