@@ -1,6 +1,469 @@
-//! The real-time TDCIM daemon. (arrives with its issue).
+//! `tdcimd`: the command line and the supervisor thread — signals (signalfd), sd_notify
+//! (READY, WATCHDOG fed by loop health, STOPPING), stale iceoryx2 cleanup, and logging of the
+//! events the RT thread queues. The work itself lives in the `tdcimd` library.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use iceoryx2::prelude::*;
+use nix::sys::signal::{SigSet, Signal};
+use nix::sys::signalfd::{SfdFlags, SignalFd};
+use tdcim_control::ControllerKind;
+use tdcim_shm_types::{fault_name, state_name};
+use tdcimd::config::{DEFAULT_CONFIG_PATH, DaemonConfig};
+use tdcimd::gateway::{self, GatewaySettings};
+use tdcimd::ring::{self, Event, Reference, ReferenceSlot, SharedStatus};
+use tdcimd::rt_loop::{self, LoopHistograms, LoopSettings, LoopTotals, RtLoop};
+use tdcimd::scenario::ScenarioTrajectory;
+use tdcimd::upload::{Upload, UploadLimits};
+use tracing::{error, info, warn};
+
+#[derive(Parser)]
+#[command(
+    name = "tdcimd",
+    version,
+    about = "Real-time TDCIM daemon: runs the control loop against a plant over iceoryx2",
+    args_conflicts_with_subcommands = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    /// Configuration file.
+    #[arg(long, default_value = DEFAULT_CONFIG_PATH)]
+    config: PathBuf,
+    /// Lockstep with the plant's simulated clock: no sleeping, one period per command.
+    #[arg(long)]
+    lockstep: bool,
+    /// Run the [trajectory] of this plant-sim scenario, with its [controller] gains.
+    #[arg(long)]
+    trajectory: Option<PathBuf>,
+    /// Controller kind (overrides the config's controller.kind): tdc, tdcim or pd.
+    #[arg(long, value_parser = parse_kind)]
+    controller: Option<ControllerKind>,
+    /// Service prefix (overrides backend.instance).
+    #[arg(long)]
+    instance: Option<String>,
+    /// Write every telemetry record to this CSV file (from the gateway thread).
+    #[arg(long)]
+    telemetry_csv: Option<PathBuf>,
+    /// With --trajectory: load it but wait for a Start request instead of starting at once.
+    #[arg(long)]
+    no_autostart: bool,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Validate a configuration file and exit (0: valid).
+    CheckConfig {
+        /// The file.
+        file: PathBuf,
+    },
+}
+
+fn parse_kind(text: &str) -> Result<ControllerKind, String> {
+    text.parse::<ControllerKind>()
+        .map_err(|error| error.to_string())
+}
 
 fn main() {
-    eprintln!("not built yet");
-    std::process::exit(1);
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    let result = match &cli.command {
+        Some(Command::CheckConfig { file }) => check_config(file),
+        None => run_daemon(&cli),
+    };
+    if let Err(error) = result {
+        error!("{error:#}");
+        eprintln!("tdcimd: error: {error:#}");
+        std::process::exit(1);
+    }
+}
+
+fn check_config(path: &Path) -> anyhow::Result<()> {
+    let config = DaemonConfig::load(path)?;
+    println!(
+        "{}: valid ({} joints: {}, {} Hz, controller {})",
+        path.display(),
+        config.n_joints(),
+        config
+            .joints
+            .iter()
+            .map(|joint| joint.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", "),
+        config.cycle.rate_hz,
+        config.controller.kind.name()
+    );
+    Ok(())
+}
+
+/// Removes the iceoryx2 resources of dead nodes (a crashed predecessor or plant).
+fn cleanup_stale_nodes() {
+    let mut n_removed = 0;
+    let mut n_failed = 0;
+    let result = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            match view.try_remove_stale_resources() {
+                Ok(_) => n_removed += 1,
+                Err(_) => n_failed += 1,
+            }
+        }
+        CallbackProgression::Continue
+    });
+    if let Err(error) = result {
+        warn!("listing iceoryx2 nodes failed: {error:?}");
+    }
+    if n_removed + n_failed > 0 {
+        info!(
+            "removed the stale resources of {n_removed} dead iceoryx2 node(s), {n_failed} failed"
+        );
+    }
+}
+
+fn log_event(event: &Event) {
+    match *event {
+        Event::Transition { cycle, transition } => {
+            if transition.to == tdcimd::supervisor::State::Fault {
+                warn!(
+                    cycle,
+                    "state {:?} -> {:?}: {:?} (fault {})",
+                    transition.from,
+                    transition.to,
+                    transition.reason,
+                    fault_name(transition.fault_code)
+                );
+            } else {
+                info!(
+                    cycle,
+                    "state {:?} -> {:?}: {:?}", transition.from, transition.to, transition.reason
+                );
+            }
+        }
+        Event::Rejected {
+            cycle,
+            request,
+            state,
+        } => warn!(cycle, "request {request:?} ignored in state {state:?}"),
+        Event::Reconfigured { cycle } => info!(cycle, "controller parameters applied"),
+        Event::ReferenceLoaded {
+            cycle,
+            trajectory_id,
+        } => info!(cycle, "running trajectory {trajectory_id}"),
+        Event::SensorMissStreak { cycle } => warn!(cycle, "sensor frame missed its deadline"),
+        Event::LoopEnded { cycle } => info!(cycle, "loop ended: torque off"),
+    }
+}
+
+fn percentiles(name: &str, histogram: &hdrhistogram::Histogram<u64>) -> String {
+    format!(
+        "{name} p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+        histogram.value_at_quantile(0.5) as f64 / 1e3,
+        histogram.value_at_quantile(0.99) as f64 / 1e3,
+        histogram.value_at_quantile(0.999) as f64 / 1e3,
+        histogram.max() as f64 / 1e3
+    )
+}
+
+fn report(totals: &LoopTotals, histograms: &LoopHistograms) {
+    info!(
+        "{} cycles, {} overruns ({} periods skipped), {} sensor misses, {} telemetry drops",
+        totals.cycles,
+        totals.overruns,
+        totals.skipped_periods,
+        totals.sensor_misses,
+        totals.telemetry_drops
+    );
+    info!(
+        "{}",
+        percentiles("wake-up latency", &histograms.wakeup_latency_ns)
+    );
+    info!("{}", percentiles("sensor wait", &histograms.sensor_wait_ns));
+    info!("{}", percentiles("compute", &histograms.compute_ns));
+    info!("{}", percentiles("send", &histograms.send_ns));
+}
+
+fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
+    // Block the termination signals in every thread (threads inherit the mask) and read them
+    // from a signalfd in this supervisor thread.
+    let mut signals = SigSet::empty();
+    signals.add(Signal::SIGTERM);
+    signals.add(Signal::SIGINT);
+    signals.thread_block().context("blocking SIGTERM/SIGINT")?;
+    let signal_fd =
+        SignalFd::with_flags(&signals, SfdFlags::SFD_NONBLOCK).context("creating a signalfd")?;
+
+    let mut config = DaemonConfig::load(&cli.config)?;
+    if let Some(kind) = cli.controller {
+        config.controller.kind = kind;
+    }
+    if let Some(instance) = &cli.instance {
+        config.backend.instance = instance.clone();
+        tdcim_shm_types::service_name(instance, "tdcim")
+            .map_err(|error| anyhow::anyhow!("--instance: {error}"))?;
+    }
+    let n_joints = config.n_joints();
+    let joint_names: Vec<String> = config
+        .joints
+        .iter()
+        .map(|joint| joint.name.clone())
+        .collect();
+    let mut controller_config = config.controller_config();
+    let mut initial = None;
+    const CLI_TRAJECTORY_ID: u32 = 1;
+    if let Some(path) = &cli.trajectory {
+        let scenario = ScenarioTrajectory::load(path)?;
+        if scenario.joint_names.len() != n_joints {
+            anyhow::bail!(
+                "{}: {} joints ({}), the configuration has {n_joints} ({})",
+                path.display(),
+                scenario.joint_names.len(),
+                scenario.joint_names.join(", "),
+                joint_names.join(", ")
+            );
+        }
+        if scenario.period != config.period() {
+            anyhow::bail!(
+                "{}: run.period_s is {} s, the configuration's loop.rate_hz gives {} s",
+                path.display(),
+                scenario.period.as_secs_f64(),
+                config.period().as_secs_f64()
+            );
+        }
+        controller_config = scenario.controller_config(config.controller.kind);
+        controller_config
+            .validate()
+            .map_err(|error| anyhow::anyhow!("{}: controller: {error}", path.display()))?;
+        initial = Some(Box::new(ReferenceSlot {
+            trajectory_id: CLI_TRAJECTORY_ID,
+            n_points: 0,
+            reference: Reference::Scenario(scenario.trajectory),
+        }));
+        info!(
+            "trajectory from {} ({} s), controller {} with the scenario's gains",
+            path.display(),
+            scenario.trajectory.duration_s(),
+            controller_config.kind.name()
+        );
+    }
+
+    set_log_level(LogLevel::Error);
+    cleanup_stale_nodes();
+
+    let (rt_ends, gateway_ends, mut events, active) = ring::build(config.telemetry.ring_capacity);
+    let status = Arc::new(SharedStatus::new());
+    let settings = LoopSettings {
+        period_ns: config.period().0,
+        lockstep: cli.lockstep,
+        sensor_deadline_ns: u64::from(config.cycle.sensor_deadline_us) * 1_000,
+        lockstep_timeout_ns: u64::from(config.cycle.lockstep_timeout_ms) * 1_000_000,
+        sensor_timeout_cycles: config.cycle.sensor_timeout_cycles,
+        n_joints,
+        stop_time_s: config.trajectory.stop_time_s,
+    };
+    let autostart = initial.is_some() && !cli.no_autostart;
+    let (setup_tx, setup_rx) = std::sync::mpsc::channel::<Result<Vec<String>, String>>();
+    let rt_status = Arc::clone(&status);
+    let rt_config = config.clone();
+    let rt_thread = std::thread::Builder::new()
+        .name("tdcimd-rt".into())
+        .spawn(move || -> Option<(LoopTotals, LoopHistograms)> {
+            let timeout = (rt_config.backend.open_timeout_s > 0.0)
+                .then(|| Duration::from_secs_f64(rt_config.backend.open_timeout_s));
+            let ports = match tdcimd::backend::PlantPorts::open(
+                &rt_config.backend.instance,
+                "tdcimd-rt",
+                timeout,
+                &rt_status.shutdown,
+            ) {
+                Ok(ports) => ports,
+                Err(tdcimd::backend::BackendError::Cancelled) => {
+                    let _ = setup_tx.send(Err(String::new()));
+                    return None;
+                }
+                Err(error) => {
+                    let _ = setup_tx.send(Err(error.to_string()));
+                    return None;
+                }
+            };
+            let mut rt_loop = match RtLoop::new(
+                settings,
+                controller_config,
+                ports,
+                rt_ends,
+                Arc::clone(&rt_status),
+                active,
+                initial,
+                autostart,
+            ) {
+                Ok(rt_loop) => rt_loop,
+                Err(error) => {
+                    let _ = setup_tx.send(Err(error.to_string()));
+                    return None;
+                }
+            };
+            let report = match rt_loop::setup_realtime(&rt_config.rt) {
+                Ok(report) => report,
+                Err(message) => {
+                    let _ = setup_tx.send(Err(format!("rt.require_rt = true: {message}")));
+                    return None;
+                }
+            };
+            let _ = setup_tx.send(Ok(report.warnings));
+            rt_loop.run();
+            drop(report.dma_latency);
+            let totals = rt_loop.totals();
+            Some((totals, rt_loop.into_histograms()))
+        })
+        .context("spawning the RT thread")?;
+
+    let gateway_settings = GatewaySettings {
+        instance: config.backend.instance.clone(),
+        joint_names: joint_names.clone(),
+        controller_config,
+        subscriber_buffer: config.telemetry.subscriber_buffer,
+        max_subscribers: config.telemetry.max_subscribers,
+        telemetry_csv: cli.telemetry_csv.clone(),
+        cli_trajectory_id: if cli.trajectory.is_some() {
+            CLI_TRAJECTORY_ID
+        } else {
+            0
+        },
+        upload: Upload::new(
+            UploadLimits {
+                joint_names: joint_names.clone(),
+                position_rad: config
+                    .joints
+                    .iter()
+                    .map(|joint| joint.position_limit_rad)
+                    .collect(),
+                velocity_rad_s: config
+                    .joints
+                    .iter()
+                    .map(|joint| joint.velocity_limit_rad_s)
+                    .collect(),
+                start_tolerance_rad: config.trajectory.start_tolerance_rad,
+            },
+            config.trajectory.max_points,
+        ),
+    };
+    let gateway_status = Arc::clone(&status);
+    let gateway_thread = std::thread::Builder::new()
+        .name("tdcimd-gateway".into())
+        .spawn(move || gateway::run(gateway_settings, gateway_ends, gateway_status))
+        .context("spawning the gateway thread")?;
+
+    info!(
+        "tdcimd {}: {n_joints} joints ({}), {} Hz, {} mode, instance `{}`",
+        env!("CARGO_PKG_VERSION"),
+        joint_names.join(", "),
+        config.cycle.rate_hz,
+        if cli.lockstep {
+            "lockstep"
+        } else {
+            "real-time"
+        },
+        config.backend.instance
+    );
+
+    let mut watchdog_usec = 0;
+    let watchdog = sd_notify::watchdog_enabled(false, &mut watchdog_usec);
+    let watchdog_interval = Duration::from_micros((watchdog_usec / 2).max(1));
+    let mut last_pet = Instant::now();
+    let mut last_heartbeat = 0;
+    let mut ready_sent = false;
+    let mut setup_done = false;
+    let mut setup_failed = None;
+    let mut shutdown_requested_at = None;
+    loop {
+        while let Ok(Some(info)) = signal_fd.read_signal() {
+            let name = if info.ssi_signo == Signal::SIGINT as u32 {
+                "SIGINT"
+            } else {
+                "SIGTERM"
+            };
+            if shutdown_requested_at.is_none() {
+                info!("{name}: controlled stop, then torque off");
+                status.shutdown.store(true, Ordering::Relaxed);
+                shutdown_requested_at = Some(Instant::now());
+            }
+        }
+        if !setup_done {
+            match setup_rx.try_recv() {
+                Ok(Ok(warnings)) => {
+                    setup_done = true;
+                    for warning in warnings {
+                        warn!("best-effort real time: {warning}");
+                    }
+                }
+                Ok(Err(message)) => {
+                    setup_done = true;
+                    if !message.is_empty() {
+                        setup_failed = Some(message);
+                    }
+                    status.loop_ended.store(true, Ordering::Release);
+                }
+                Err(std::sync::mpsc::TryRecvError::Empty) => {}
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                    setup_done = true;
+                    status.loop_ended.store(true, Ordering::Release);
+                }
+            }
+        }
+        while let Ok(event) = events.pop() {
+            log_event(&event);
+        }
+        let good_cycles = status.good_cycles.load(Ordering::Relaxed);
+        if !ready_sent && good_cycles >= u64::from(config.cycle.ready_after_cycles) {
+            ready_sent = true;
+            let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Ready]);
+            info!("ready: {good_cycles} good cycles");
+        }
+        let heartbeat = status.heartbeat.load(Ordering::Acquire);
+        let healthy = heartbeat != last_heartbeat
+            && status.state.load(Ordering::Relaxed) != tdcim_shm_types::STATE_FAULT;
+        if watchdog && healthy && last_pet.elapsed() >= watchdog_interval {
+            let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Watchdog]);
+            last_pet = Instant::now();
+            last_heartbeat = heartbeat;
+        } else if !watchdog {
+            last_heartbeat = heartbeat;
+        }
+        if status.loop_ended.load(Ordering::Acquire) || rt_thread.is_finished() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Stopping]);
+    status.loop_ended.store(true, Ordering::Release);
+    let rt_result = rt_thread.join();
+    while let Ok(event) = events.pop() {
+        log_event(&event);
+    }
+    let gateway_result = gateway_thread.join();
+    match rt_result {
+        Ok(Some((totals, histograms))) => report(&totals, &histograms),
+        Ok(None) => {}
+        Err(_) => anyhow::bail!("the RT thread panicked"),
+    }
+    match gateway_result {
+        Ok(Ok(())) => {}
+        Ok(Err(error)) => return Err(error.context("gateway")),
+        Err(_) => anyhow::bail!("the gateway thread panicked"),
+    }
+    if let Some(message) = setup_failed {
+        anyhow::bail!("{message}");
+    }
+    let state = status.state.load(Ordering::Relaxed);
+    info!("exit in state {}", state_name(state));
+    Ok(())
 }

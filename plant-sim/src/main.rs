@@ -13,6 +13,8 @@ use tdcim_control::ControllerKind;
 use tdcim_plant_sim::offline::{self, RunSummary};
 use tdcim_plant_sim::scenario::Scenario;
 
+mod serve;
+
 #[derive(Parser)]
 #[command(
     name = "tdcim-plant-sim",
@@ -62,6 +64,20 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Serve the scenario's plant over iceoryx2 shared memory to tdcimd (exit: SIGTERM/SIGINT).
+    Serve {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// Lockstep: each command advances the simulated clock by exactly one period.
+        #[arg(long)]
+        lockstep: bool,
+        /// Service prefix, so that private instances run side by side (same as tdcimd's).
+        #[arg(long, default_value = "")]
+        instance: String,
+        /// Drive watchdog: torque off after this long without a command, ms.
+        #[arg(long, default_value_t = 50)]
+        watchdog_ms: u64,
+    },
 }
 
 fn parse_kind(text: &str) -> Result<ControllerKind, String> {
@@ -85,6 +101,17 @@ fn main() {
             controller,
             json,
         } => run_tune(&scenario, controller, json),
+        Command::Serve {
+            scenario,
+            lockstep,
+            instance,
+            watchdog_ms,
+        } => serve::run(&serve::ServeOptions {
+            scenario: &scenario,
+            lockstep,
+            instance: &instance,
+            watchdog_ms,
+        }),
     };
     if let Err(error) = result {
         eprintln!("tdcim-plant-sim: error: {error:#}");

@@ -1,0 +1,166 @@
+//! The RT thread's two iceoryx2 ports: the sensor subscriber and the command publisher, with
+//! the frozen topology (one publisher, one subscriber, buffer 1, safe overflow).
+//!
+//! Who creates what: the **plant** (`tdcim-plant-sim serve`, or a hardware bridge) creates the
+//! sensor and command services (`open_or_create`), because it stands for the drives on the bus;
+//! the daemon only opens them, retrying while they do not exist yet, so either process may start
+//! first and the daemon may restart while the plant runs. The daemon creates the telemetry and
+//! control services (see `gateway`).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+use tdcim_shm_types::{COMMAND_SERVICE, CommandFrame, SENSOR_SERVICE, SensorFrame, service_name};
+
+/// Why the ports could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum BackendError {
+    /// A service name could not be built from the instance name.
+    #[error("service name: {0}")]
+    Name(String),
+    /// iceoryx2 refused something.
+    #[error("{what}: {detail}")]
+    Iceoryx2 {
+        /// What was attempted.
+        what: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// The plant's services did not appear in time.
+    #[error(
+        "the plant's services `{0}` did not appear within the open timeout: is `tdcim-plant-sim \
+         serve` running with the same --instance?"
+    )]
+    Timeout(String),
+    /// Shutdown was requested while waiting.
+    #[error("shutdown requested while waiting for the plant")]
+    Cancelled,
+}
+
+fn iox(what: &str, detail: impl core::fmt::Debug) -> BackendError {
+    BackendError::Iceoryx2 {
+        what: what.to_string(),
+        detail: format!("{detail:?}"),
+    }
+}
+
+/// The sensor subscriber and command publisher of the RT thread.
+pub struct PlantPorts {
+    _node: Node<ipc::Service>,
+    sensor: Subscriber<ipc::Service, SensorFrame, ()>,
+    command: Publisher<ipc::Service, CommandFrame, ()>,
+}
+
+fn retryable(error: PublishSubscribeOpenError) -> bool {
+    matches!(
+        error,
+        PublishSubscribeOpenError::DoesNotExist
+            | PublishSubscribeOpenError::HangsInCreation
+            | PublishSubscribeOpenError::IsMarkedForDestruction
+            | PublishSubscribeOpenError::ServiceInCorruptedState
+            | PublishSubscribeOpenError::InternalFailure
+    )
+}
+
+impl PlantPorts {
+    /// Opens the plant's services under `instance`, retrying every 10 ms while they do not
+    /// exist; `timeout` `None` waits until `cancel` is set.
+    pub fn open(
+        instance: &str,
+        node_name: &str,
+        timeout: Option<Duration>,
+        cancel: &AtomicBool,
+    ) -> Result<PlantPorts, BackendError> {
+        let sensor_name = service_name(instance, SENSOR_SERVICE)
+            .map_err(|error| BackendError::Name(error.to_string()))?;
+        let command_name = service_name(instance, COMMAND_SERVICE)
+            .map_err(|error| BackendError::Name(error.to_string()))?;
+        let sensor_name: ServiceName = sensor_name
+            .as_str()
+            .try_into()
+            .map_err(|error| iox("sensor service name", error))?;
+        let command_name: ServiceName = command_name
+            .as_str()
+            .try_into()
+            .map_err(|error| iox("command service name", error))?;
+        let node = NodeBuilder::new()
+            .name(
+                &node_name
+                    .try_into()
+                    .map_err(|error| iox("node name", error))?,
+            )
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|error| iox("create node", error))?;
+        let started = Instant::now();
+        let (sensor_service, command_service) = loop {
+            let sensor = node
+                .service_builder(&sensor_name)
+                .publish_subscribe::<SensorFrame>()
+                .open();
+            let command = node
+                .service_builder(&command_name)
+                .publish_subscribe::<CommandFrame>()
+                .open();
+            match (sensor, command) {
+                (Ok(sensor), Ok(command)) => break (sensor, command),
+                (Err(error), _) | (_, Err(error)) if !retryable(error) => {
+                    return Err(iox("open the plant's services", error));
+                }
+                _ => {}
+            }
+            if cancel.load(Ordering::Relaxed) {
+                return Err(BackendError::Cancelled);
+            }
+            if let Some(timeout) = timeout
+                && started.elapsed() > timeout
+            {
+                return Err(BackendError::Timeout(sensor_name.as_str().to_string()));
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        let sensor = sensor_service
+            .subscriber_builder()
+            .create()
+            .map_err(|error| iox("create the sensor subscriber", error))?;
+        let command = command_service
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|error| {
+                iox(
+                    "create the command publisher (is another tdcimd running?)",
+                    error,
+                )
+            })?;
+        Ok(PlantPorts {
+            _node: node,
+            sensor,
+            command,
+        })
+    }
+
+    /// Copies the newest pending sensor frame into `out`, dropping older ones; `Ok(false)` when
+    /// none is pending. No allocation, no blocking.
+    #[inline]
+    pub fn poll_newest(&self, out: &mut SensorFrame) -> Result<bool, iceoryx2::port::ReceiveError> {
+        let mut got = false;
+        while let Some(sample) = self.sensor.receive()? {
+            *out = *sample;
+            got = true;
+        }
+        Ok(got)
+    }
+
+    /// Publishes one command (loan → write → send). No allocation with iceoryx2 0.9.3.
+    #[inline]
+    pub fn send(&self, frame: &CommandFrame) -> Result<(), iceoryx2::port::SendError> {
+        let sample = self.command.loan_uninit()?;
+        sample.write_payload(*frame).send()?;
+        Ok(())
+    }
+}

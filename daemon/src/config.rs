@@ -1,0 +1,620 @@
+//! The daemon's TOML configuration (`/etc/tdcim/tdcimd.toml` by default): loop rate, joints,
+//! controller, backend, real-time settings, telemetry. Loading validates everything; errors
+//! name the key and say what is allowed.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use tdcim_control::{
+    AccelSource, ControllerConfig, ControllerKind, JointGains, MAX_JOINTS, Nanos, TdcimForm,
+};
+
+/// Default location of the configuration file.
+pub const DEFAULT_CONFIG_PATH: &str = "/etc/tdcim/tdcimd.toml";
+
+/// A configuration that could not be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}: {}{message}", path.display(), key.as_ref().map(|key| format!("key `{key}`: ")).unwrap_or_default())]
+pub struct ConfigFileError {
+    /// The file.
+    pub path: PathBuf,
+    /// The dotted key at fault, when known.
+    pub key: Option<String>,
+    /// What is wrong and what is allowed.
+    pub message: String,
+}
+
+/// The whole file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaemonConfig {
+    /// `[loop]`: rate and sensor deadline.
+    #[serde(rename = "loop", default)]
+    pub cycle: LoopSection,
+    /// `[controller]`: law, acceleration source, low-pass.
+    #[serde(default)]
+    pub controller: ControllerSection,
+    /// `[[joints]]`: one entry per joint, in bus order.
+    pub joints: Vec<JointSection>,
+    /// `[backend]`: how the plant is reached.
+    #[serde(default)]
+    pub backend: BackendSection,
+    /// `[rt]`: real-time settings.
+    #[serde(default)]
+    pub rt: RtSection,
+    /// `[telemetry]`.
+    #[serde(default)]
+    pub telemetry: TelemetrySection,
+    /// `[trajectory]`: limits of uploaded trajectories and motion defaults.
+    #[serde(default)]
+    pub trajectory: TrajectorySection,
+}
+
+/// `[loop]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoopSection {
+    /// Control rate, Hz (1..=10000).
+    #[serde(default = "default_rate_hz")]
+    pub rate_hz: u32,
+    /// Real time: how long into the cycle the RT thread polls for the sensor frame, µs.
+    #[serde(default = "default_sensor_deadline_us")]
+    pub sensor_deadline_us: u32,
+    /// Lockstep: how long the RT thread waits for the plant's answer before counting a miss, ms.
+    #[serde(default = "default_lockstep_timeout_ms")]
+    pub lockstep_timeout_ms: u32,
+    /// Consecutive cycles without a fresh sensor frame that make a fault (torque off).
+    #[serde(default = "default_sensor_timeout_cycles")]
+    pub sensor_timeout_cycles: u32,
+    /// Cycles with a good sensor frame before the daemon reports READY to systemd.
+    #[serde(default = "default_ready_after_cycles")]
+    pub ready_after_cycles: u32,
+}
+
+fn default_rate_hz() -> u32 {
+    1000
+}
+fn default_sensor_deadline_us() -> u32 {
+    500
+}
+fn default_lockstep_timeout_ms() -> u32 {
+    200
+}
+fn default_sensor_timeout_cycles() -> u32 {
+    10
+}
+fn default_ready_after_cycles() -> u32 {
+    10
+}
+
+impl Default for LoopSection {
+    fn default() -> Self {
+        LoopSection {
+            rate_hz: default_rate_hz(),
+            sensor_deadline_us: default_sensor_deadline_us(),
+            lockstep_timeout_ms: default_lockstep_timeout_ms(),
+            sensor_timeout_cycles: default_sensor_timeout_cycles(),
+            ready_after_cycles: default_ready_after_cycles(),
+        }
+    }
+}
+
+/// `[controller]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSection {
+    /// `"tdc"`, `"tdcim"` or `"pd"`.
+    #[serde(default = "default_kind")]
+    pub kind: ControllerKind,
+    /// `"velocity"` or `"position"`.
+    #[serde(default)]
+    pub accel_source: AccelSource,
+    /// `"direct"` or `"internal_model"`.
+    #[serde(default)]
+    pub tdcim_form: TdcimForm,
+    /// Low-pass on the delay estimate, Hz; omit for none.
+    #[serde(default)]
+    pub tde_cutoff_hz: Option<f64>,
+}
+
+fn default_kind() -> ControllerKind {
+    ControllerKind::Tdcim
+}
+
+impl Default for ControllerSection {
+    fn default() -> Self {
+        ControllerSection {
+            kind: default_kind(),
+            accel_source: AccelSource::default(),
+            tdcim_form: TdcimForm::default(),
+            tde_cutoff_hz: None,
+        }
+    }
+}
+
+/// One `[[joints]]` entry.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointSection {
+    /// Name (used in messages and by the client).
+    pub name: String,
+    /// `[min, max]` position, rad.
+    #[serde(default = "default_position_limit")]
+    pub position_limit_rad: [f64; 2],
+    /// Symmetric velocity limit, rad/s.
+    #[serde(default = "default_velocity_limit")]
+    pub velocity_limit_rad_s: f64,
+    /// Symmetric torque limit, Nm (`inf` for none).
+    #[serde(default = "default_torque_limit")]
+    pub torque_limit_nm: f64,
+    /// Constant inertia estimate, kg m², > 0.
+    pub mbar: f64,
+    /// Derivative gain, 1/s.
+    #[serde(default = "default_kd")]
+    pub kd: f64,
+    /// Proportional gain, 1/s².
+    #[serde(default = "default_kp")]
+    pub kp: f64,
+}
+
+fn default_position_limit() -> [f64; 2] {
+    [-core::f64::consts::PI, core::f64::consts::PI]
+}
+fn default_velocity_limit() -> f64 {
+    2.0
+}
+fn default_torque_limit() -> f64 {
+    f64::INFINITY
+}
+fn default_kd() -> f64 {
+    20.0
+}
+fn default_kp() -> f64 {
+    100.0
+}
+
+/// Which transport reaches the plant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BackendKind {
+    /// Shared memory with `tdcim-plant-sim serve` (or a bridge speaking the same ABI).
+    Iceoryx2,
+    /// SocketCAN CiA 402 drives (reserved; not implemented yet).
+    Can,
+}
+
+/// `[backend]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BackendSection {
+    /// `"iceoryx2"` (`"can"` is reserved).
+    #[serde(default = "default_backend")]
+    pub kind: BackendKind,
+    /// Service prefix: services are `<instance>/tdcim/...`; empty for the plain names.
+    #[serde(default)]
+    pub instance: String,
+    /// How long to wait for the plant's services at start, s (0: forever).
+    #[serde(default)]
+    pub open_timeout_s: f64,
+}
+
+fn default_backend() -> BackendKind {
+    BackendKind::Iceoryx2
+}
+
+impl Default for BackendSection {
+    fn default() -> Self {
+        BackendSection {
+            kind: default_backend(),
+            instance: String::new(),
+            open_timeout_s: 0.0,
+        }
+    }
+}
+
+/// `[rt]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RtSection {
+    /// SCHED_FIFO priority of the RT thread, 1..=99.
+    #[serde(default = "default_priority")]
+    pub priority: i32,
+    /// CPU the RT thread is pinned to; omit for no pinning.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+    /// `mlockall` at start.
+    #[serde(default = "default_true")]
+    pub lock_memory: bool,
+    /// Hold `/dev/cpu_dma_latency` at 0.
+    #[serde(default = "default_true")]
+    pub cpu_dma_latency: bool,
+    /// Exit when a real-time setting cannot be applied, instead of warning once.
+    #[serde(default)]
+    pub require_rt: bool,
+    /// Stack bytes the RT thread touches before the loop.
+    #[serde(default = "default_stack_prefault")]
+    pub stack_prefault_bytes: usize,
+}
+
+fn default_priority() -> i32 {
+    80
+}
+fn default_true() -> bool {
+    true
+}
+fn default_stack_prefault() -> usize {
+    256 * 1024
+}
+
+impl Default for RtSection {
+    fn default() -> Self {
+        RtSection {
+            priority: default_priority(),
+            cpu: None,
+            lock_memory: true,
+            cpu_dma_latency: true,
+            require_rt: false,
+            stack_prefault_bytes: default_stack_prefault(),
+        }
+    }
+}
+
+/// `[telemetry]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TelemetrySection {
+    /// Records the RT thread can queue for the gateway (a power of two is not required).
+    #[serde(default = "default_ring_capacity")]
+    pub ring_capacity: usize,
+    /// Buffer of each telemetry subscriber, frames (>= 256).
+    #[serde(default = "default_subscriber_buffer")]
+    pub subscriber_buffer: usize,
+    /// Maximum number of telemetry subscribers at once.
+    #[serde(default = "default_max_subscribers")]
+    pub max_subscribers: usize,
+}
+
+fn default_ring_capacity() -> usize {
+    16_384
+}
+fn default_subscriber_buffer() -> usize {
+    1024
+}
+fn default_max_subscribers() -> usize {
+    8
+}
+
+impl Default for TelemetrySection {
+    fn default() -> Self {
+        TelemetrySection {
+            ring_capacity: default_ring_capacity(),
+            subscriber_buffer: default_subscriber_buffer(),
+            max_subscribers: default_max_subscribers(),
+        }
+    }
+}
+
+/// `[trajectory]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrajectorySection {
+    /// Largest number of points of an uploaded trajectory.
+    #[serde(default = "default_max_points")]
+    pub max_points: usize,
+    /// Time of the controlled stop (deceleration along the path to rest), s.
+    #[serde(default = "default_stop_time")]
+    pub stop_time_s: f64,
+    /// Largest distance of an uploaded trajectory's first point from the measured position, rad.
+    #[serde(default = "default_start_tolerance")]
+    pub start_tolerance_rad: f64,
+}
+
+fn default_max_points() -> usize {
+    8192
+}
+fn default_stop_time() -> f64 {
+    0.5
+}
+fn default_start_tolerance() -> f64 {
+    0.01
+}
+
+impl Default for TrajectorySection {
+    fn default() -> Self {
+        TrajectorySection {
+            max_points: default_max_points(),
+            stop_time_s: default_stop_time(),
+            start_tolerance_rad: default_start_tolerance(),
+        }
+    }
+}
+
+impl DaemonConfig {
+    /// Reads and validates a file.
+    pub fn load(path: &Path) -> Result<DaemonConfig, ConfigFileError> {
+        let text = std::fs::read_to_string(path).map_err(|error| ConfigFileError {
+            path: path.to_path_buf(),
+            key: None,
+            message: format!("cannot read the file: {error}"),
+        })?;
+        DaemonConfig::parse(path, &text)
+    }
+
+    /// Validates a configuration given as text; `path` is only used in messages.
+    pub fn parse(path: &Path, text: &str) -> Result<DaemonConfig, ConfigFileError> {
+        let config: DaemonConfig = toml::from_str(text).map_err(|error| ConfigFileError {
+            path: path.to_path_buf(),
+            key: None,
+            message: error.to_string().trim_end().replace('\n', "\n  "),
+        })?;
+        config
+            .validate()
+            .map_err(|(key, message)| ConfigFileError {
+                path: path.to_path_buf(),
+                key: Some(key),
+                message,
+            })?;
+        Ok(config)
+    }
+
+    fn validate(&self) -> Result<(), (String, String)> {
+        let fail = |key: &str, message: String| Err((key.to_string(), message));
+        if !(1..=10_000).contains(&self.cycle.rate_hz) {
+            return fail(
+                "loop.rate_hz",
+                format!("{} is invalid, expected 1..=10000", self.cycle.rate_hz),
+            );
+        }
+        let period_us = 1_000_000 / u64::from(self.cycle.rate_hz);
+        if u64::from(self.cycle.sensor_deadline_us) >= period_us {
+            return fail(
+                "loop.sensor_deadline_us",
+                format!(
+                    "{} is invalid, expected less than the period ({period_us} us)",
+                    self.cycle.sensor_deadline_us
+                ),
+            );
+        }
+        if self.cycle.sensor_timeout_cycles == 0 {
+            return fail(
+                "loop.sensor_timeout_cycles",
+                "0 is invalid, expected >= 1".into(),
+            );
+        }
+        if self.cycle.lockstep_timeout_ms == 0 {
+            return fail(
+                "loop.lockstep_timeout_ms",
+                "0 is invalid, expected >= 1".into(),
+            );
+        }
+        if self.joints.is_empty() || self.joints.len() > MAX_JOINTS {
+            return fail(
+                "joints",
+                format!(
+                    "{} entries, expected 1..={MAX_JOINTS} [[joints]] tables",
+                    self.joints.len()
+                ),
+            );
+        }
+        for (joint_idx, joint) in self.joints.iter().enumerate() {
+            let key = |field: &str| format!("joints[{joint_idx}].{field}");
+            if joint.name.is_empty() {
+                return fail(&key("name"), "empty, expected a joint name".into());
+            }
+            if self.joints[..joint_idx]
+                .iter()
+                .any(|other| other.name == joint.name)
+            {
+                return fail(&key("name"), format!("`{}` is used twice", joint.name));
+            }
+            let [lower, upper] = joint.position_limit_rad;
+            if !(lower.is_finite() && upper.is_finite() && lower < upper) {
+                return fail(
+                    &key("position_limit_rad"),
+                    format!(
+                        "[{lower}, {upper}] is invalid, expected finite [min, max] with min < max"
+                    ),
+                );
+            }
+            if !(joint.velocity_limit_rad_s > 0.0) {
+                return fail(
+                    &key("velocity_limit_rad_s"),
+                    format!(
+                        "{} is invalid, expected a number > 0",
+                        joint.velocity_limit_rad_s
+                    ),
+                );
+            }
+        }
+        if let Err(error) = self.controller_config().validate() {
+            return fail("joints / controller", error.to_string());
+        }
+        if self.backend.kind == BackendKind::Can {
+            return fail(
+                "backend.kind",
+                "\"can\" is reserved and not implemented yet, expected \"iceoryx2\"".into(),
+            );
+        }
+        if let Err(error) = tdcim_shm_types::service_name(&self.backend.instance, "tdcim") {
+            return fail("backend.instance", error.to_string());
+        }
+        if !(self.backend.open_timeout_s >= 0.0 && self.backend.open_timeout_s.is_finite()) {
+            return fail(
+                "backend.open_timeout_s",
+                format!(
+                    "{} is invalid, expected a number >= 0",
+                    self.backend.open_timeout_s
+                ),
+            );
+        }
+        if !(1..=99).contains(&self.rt.priority) {
+            return fail(
+                "rt.priority",
+                format!("{} is invalid, expected 1..=99", self.rt.priority),
+            );
+        }
+        if let Some(cpu) = self.rt.cpu {
+            let n_cpus = core_affinity::get_core_ids()
+                .map(|ids| ids.len())
+                .unwrap_or(0);
+            if n_cpus > 0 && cpu >= n_cpus {
+                return fail(
+                    "rt.cpu",
+                    format!("{cpu} is invalid, this machine has CPUs 0..={}", n_cpus - 1),
+                );
+            }
+        }
+        if self.telemetry.ring_capacity < 16 {
+            return fail(
+                "telemetry.ring_capacity",
+                format!(
+                    "{} is invalid, expected >= 16",
+                    self.telemetry.ring_capacity
+                ),
+            );
+        }
+        if self.telemetry.subscriber_buffer < 256 {
+            return fail(
+                "telemetry.subscriber_buffer",
+                format!(
+                    "{} is invalid, expected >= 256",
+                    self.telemetry.subscriber_buffer
+                ),
+            );
+        }
+        if self.telemetry.max_subscribers == 0 {
+            return fail(
+                "telemetry.max_subscribers",
+                "0 is invalid, expected >= 1".into(),
+            );
+        }
+        if !(2..=1_000_000).contains(&self.trajectory.max_points) {
+            return fail(
+                "trajectory.max_points",
+                format!(
+                    "{} is invalid, expected 2..=1000000",
+                    self.trajectory.max_points
+                ),
+            );
+        }
+        if !(self.trajectory.stop_time_s > 0.0 && self.trajectory.stop_time_s <= 10.0) {
+            return fail(
+                "trajectory.stop_time_s",
+                format!(
+                    "{} is invalid, expected a number in (0, 10]",
+                    self.trajectory.stop_time_s
+                ),
+            );
+        }
+        if !(self.trajectory.start_tolerance_rad > 0.0) {
+            return fail(
+                "trajectory.start_tolerance_rad",
+                format!(
+                    "{} is invalid, expected a number > 0",
+                    self.trajectory.start_tolerance_rad
+                ),
+            );
+        }
+        Ok(())
+    }
+
+    /// Number of joints.
+    pub fn n_joints(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// The control period.
+    pub fn period(&self) -> Nanos {
+        Nanos(1_000_000_000 / u64::from(self.cycle.rate_hz.max(1)))
+    }
+
+    /// The controller configuration this file describes (gap threshold: 50 periods).
+    pub fn controller_config(&self) -> ControllerConfig {
+        let mbar: Vec<f64> = self.joints.iter().map(|joint| joint.mbar).collect();
+        let mut config = ControllerConfig::new(self.controller.kind, &mbar);
+        config.accel_source = self.controller.accel_source;
+        config.tdcim_form = self.controller.tdcim_form;
+        config.tde_cutoff_hz = self.controller.tde_cutoff_hz;
+        config.nominal_period = self.period();
+        config.max_dt = Nanos(self.period().0.saturating_mul(50));
+        for (slot, joint) in config.joints.iter_mut().zip(&self.joints) {
+            *slot = JointGains {
+                mbar: joint.mbar,
+                kd: joint.kd,
+                kp: joint.kp,
+                torque_limit_nm: joint.torque_limit_nm,
+            };
+        }
+        config
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = r#"
+[[joints]]
+name = "shoulder"
+mbar = 0.03
+
+[[joints]]
+name = "elbow"
+mbar = 0.0058
+"#;
+
+    fn parse(text: &str) -> Result<DaemonConfig, ConfigFileError> {
+        DaemonConfig::parse(Path::new("t.toml"), text)
+    }
+
+    #[test]
+    fn minimal_file_gets_defaults() {
+        let config = parse(MINIMAL).unwrap();
+        assert_eq!(config.n_joints(), 2);
+        assert_eq!(config.period(), Nanos(1_000_000));
+        assert_eq!(config.controller.kind, ControllerKind::Tdcim);
+        assert_eq!(config.controller_config().max_dt, Nanos(50_000_000));
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let text = format!("[rt]\npriorty = 3\n{MINIMAL}");
+        let message = parse(&text).unwrap_err().to_string();
+        assert!(message.contains("unknown field `priorty`"), "{message}");
+        assert!(message.contains("priority"), "{message}");
+    }
+
+    #[test]
+    fn bad_values_name_key_and_allowed_range() {
+        let text = format!("[loop]\nrate_hz = 0\n{MINIMAL}");
+        assert_eq!(
+            parse(&text).unwrap_err().to_string(),
+            "t.toml: key `loop.rate_hz`: 0 is invalid, expected 1..=10000"
+        );
+        let text = MINIMAL.replace("mbar = 0.03", "mbar = -1.0");
+        let message = parse(&text).unwrap_err().to_string();
+        assert!(
+            message.contains("joint 0: mbar = -1 is invalid"),
+            "{message}"
+        );
+        let text = format!("[backend]\nkind = \"can\"\n{MINIMAL}");
+        assert!(
+            parse(&text)
+                .unwrap_err()
+                .to_string()
+                .contains("backend.kind")
+        );
+        let text = format!("[controller]\nkind = \"lqr\"\n{MINIMAL}");
+        assert!(parse(&text).unwrap_err().to_string().contains("tdcim"));
+    }
+
+    #[test]
+    fn shipped_examples_load() {
+        for name in ["paper-scara.toml", "full-example.toml"] {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("config")
+                .join(name);
+            DaemonConfig::load(&path).unwrap_or_else(|error| panic!("{error}"));
+        }
+    }
+}

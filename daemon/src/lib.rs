@@ -1,0 +1,18 @@
+//! tdcimd, the real-time TDCIM daemon, as a library: configuration, the RT loop, the gateway
+//! and the supervisor logic. The binary (`main.rs`) is the CLI and the supervisor thread; the
+//! library form lets tests run the real loop for N cycles in one process.
+//!
+//! Threads: the RT thread ([`rt_loop`], SCHED_FIFO, memory locked) owns the plant ports
+//! ([`backend`]) and the controller; the gateway thread ([`gateway`]) owns telemetry and the
+//! client command server; the main thread supervises (signals, sd_notify, logs). They share
+//! only the preallocated rings and atomics of [`ring`]. All `unsafe` lives in [`sys`].
+
+pub mod backend;
+pub mod config;
+pub mod gateway;
+pub mod ring;
+pub mod rt_loop;
+pub mod scenario;
+pub mod supervisor;
+pub mod sys;
+pub mod upload;

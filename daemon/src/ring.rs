@@ -1,0 +1,267 @@
+//! What crosses between the daemon's threads, and how: preallocated wait-free SPSC rings
+//! (`rtrb`) for telemetry records, events and gateway commands, a pair of rings that moves
+//! preallocated trajectory slots to the RT thread and back, and a block of atomics with the
+//! RT thread's status. Nothing here blocks, locks or allocates after construction.
+
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+
+use rtrb::{Consumer, Producer, RingBuffer};
+use tdcim_control::trajectory::Trajectory;
+use tdcim_control::{ControllerConfig, MAX_JOINTS};
+use tdcim_shm_types::TelemetryFrame;
+
+use crate::supervisor::{Request, State, Transition};
+
+/// One cycle's telemetry, as the RT thread queues it for the gateway.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TelemetryRecord {
+    /// The frame the gateway publishes.
+    pub frame: TelemetryFrame,
+    /// Plant time of the measurement used (sim time in lockstep, else the sensor's monotonic
+    /// timestamp), ns; the CSV's `t_s`.
+    pub measurement_time_ns: u64,
+}
+
+impl TelemetryRecord {
+    /// All zero.
+    pub const ZERO: TelemetryRecord = TelemetryRecord {
+        frame: TelemetryFrame::zeroed(),
+        measurement_time_ns: 0,
+    };
+}
+
+/// Something the RT thread tells the supervisor, which logs it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Event {
+    /// A state change.
+    Transition {
+        /// Cycle number.
+        cycle: u64,
+        /// The change.
+        transition: Transition,
+    },
+    /// A request that the state did not allow.
+    Rejected {
+        /// Cycle number.
+        cycle: u64,
+        /// The request.
+        request: Request,
+        /// The state it met.
+        state: State,
+    },
+    /// New controller parameters took effect.
+    Reconfigured {
+        /// Cycle number.
+        cycle: u64,
+    },
+    /// A new reference slot was taken over.
+    ReferenceLoaded {
+        /// Cycle number.
+        cycle: u64,
+        /// Its id.
+        trajectory_id: u32,
+    },
+    /// The first cycle with a sensor miss after good ones (a streak starts).
+    SensorMissStreak {
+        /// Cycle number.
+        cycle: u64,
+    },
+    /// The loop came to its end (shutdown complete).
+    LoopEnded {
+        /// Cycle number.
+        cycle: u64,
+    },
+}
+
+/// A command from the gateway (or the supervisor) to the RT thread.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RtCommand {
+    /// A state-machine request.
+    Request(Request),
+    /// New controller parameters (validated by the sender; applied bumplessly).
+    SetParams(ControllerConfig),
+}
+
+/// A reference the RT thread can follow; lives in a preallocated, boxed slot.
+#[derive(Clone, Debug)]
+pub enum Reference {
+    /// Nothing loaded.
+    Empty,
+    /// A trajectory from a scenario file (`--trajectory`).
+    Scenario(Trajectory),
+}
+
+/// A preallocated trajectory slot moved between gateway and RT thread.
+#[derive(Clone, Debug)]
+pub struct ReferenceSlot {
+    /// Client- or CLI-chosen id (0: none).
+    pub trajectory_id: u32,
+    /// Number of points (0 for analytic references).
+    pub n_points: u32,
+    /// The reference.
+    pub reference: Reference,
+}
+
+impl ReferenceSlot {
+    /// An empty slot.
+    pub fn empty() -> ReferenceSlot {
+        ReferenceSlot {
+            trajectory_id: 0,
+            n_points: 0,
+            reference: Reference::Empty,
+        }
+    }
+
+    /// Duration, s (0 if empty).
+    pub fn duration_s(&self) -> f64 {
+        match &self.reference {
+            Reference::Empty => 0.0,
+            Reference::Scenario(trajectory) => trajectory.duration_s(),
+        }
+    }
+}
+
+/// Counters and state the RT thread publishes every cycle (relaxed atomics: each is a value
+/// on its own; readers tolerate one cycle of skew between them).
+pub struct SharedStatus {
+    /// Cycles completed; the supervisor pets the watchdog only when this advances.
+    pub heartbeat: AtomicU64,
+    /// Cycles with a good sensor frame.
+    pub good_cycles: AtomicU64,
+    /// `STATE_*`.
+    pub state: AtomicU32,
+    /// `FAULT_*`.
+    pub fault_code: AtomicU32,
+    /// `TELEMETRY_FLAG_*` of the last cycle.
+    pub flags: AtomicU32,
+    /// Overruns so far.
+    pub overruns: AtomicU64,
+    /// Sensor misses so far.
+    pub sensor_misses: AtomicU64,
+    /// Telemetry records dropped by the RT thread (ring full).
+    pub rt_drops: AtomicU64,
+    /// Telemetry frames the gateway could not publish; the RT thread adds them to its frames.
+    pub gateway_drops: AtomicU64,
+    /// Id of the trajectory in the RT thread's active slot.
+    pub trajectory_id: AtomicU32,
+    /// Points of that trajectory.
+    pub trajectory_points: AtomicU32,
+    /// Last measured positions, `f64::to_bits`.
+    pub q_rad_bits: [AtomicU64; MAX_JOINTS],
+    /// Set by the supervisor: controlled stop, then end the loop.
+    pub shutdown: AtomicBool,
+    /// Set by the RT thread when its loop has ended.
+    pub loop_ended: AtomicBool,
+}
+
+impl SharedStatus {
+    /// Zeroed, state Init.
+    pub fn new() -> SharedStatus {
+        SharedStatus {
+            heartbeat: AtomicU64::new(0),
+            good_cycles: AtomicU64::new(0),
+            state: AtomicU32::new(State::Init.as_u32()),
+            fault_code: AtomicU32::new(0),
+            flags: AtomicU32::new(0),
+            overruns: AtomicU64::new(0),
+            sensor_misses: AtomicU64::new(0),
+            rt_drops: AtomicU64::new(0),
+            gateway_drops: AtomicU64::new(0),
+            trajectory_id: AtomicU32::new(0),
+            trajectory_points: AtomicU32::new(0),
+            q_rad_bits: core::array::from_fn(|_| AtomicU64::new(0)),
+            shutdown: AtomicBool::new(false),
+            loop_ended: AtomicBool::new(false),
+        }
+    }
+
+    /// The last measured position of `joint_idx`.
+    pub fn q_rad(&self, joint_idx: usize) -> f64 {
+        self.q_rad_bits
+            .get(joint_idx)
+            .map(|bits| f64::from_bits(bits.load(Ordering::Relaxed)))
+            .unwrap_or(f64::NAN)
+    }
+
+    /// Total telemetry drops (RT ring and gateway).
+    pub fn telemetry_drops(&self) -> u64 {
+        self.rt_drops.load(Ordering::Relaxed) + self.gateway_drops.load(Ordering::Relaxed)
+    }
+}
+
+impl Default for SharedStatus {
+    fn default() -> Self {
+        SharedStatus::new()
+    }
+}
+
+/// Number of preallocated reference slots (one active in the RT thread, one being rebuilt in
+/// the gateway, one in flight).
+pub const N_REFERENCE_SLOTS: usize = 3;
+
+/// The RT thread's ends of the rings.
+pub struct RtEnds {
+    /// Telemetry records to the gateway.
+    pub telemetry: Producer<TelemetryRecord>,
+    /// Events to the supervisor.
+    pub events: Producer<Event>,
+    /// Commands from the gateway.
+    pub commands: Consumer<RtCommand>,
+    /// Reference slots from the gateway (a `Start` request takes the newest).
+    pub slots_in: Consumer<Box<ReferenceSlot>>,
+    /// Reference slots given back to the gateway, never freed in the RT thread.
+    pub slots_out: Producer<Box<ReferenceSlot>>,
+}
+
+/// The gateway's ends.
+pub struct GatewayEnds {
+    /// Telemetry records from the RT thread.
+    pub telemetry: Consumer<TelemetryRecord>,
+    /// Commands to the RT thread.
+    pub commands: Producer<RtCommand>,
+    /// Reference slots to the RT thread.
+    pub slots_in: Producer<Box<ReferenceSlot>>,
+    /// Slots coming back (idle, to be rebuilt in place).
+    pub slots_out: Consumer<Box<ReferenceSlot>>,
+    /// Idle slots owned by the gateway.
+    pub idle_slots: Vec<Box<ReferenceSlot>>,
+}
+
+/// Builds every ring, writing each telemetry slot once so that its pages exist before the loop
+/// (no first-touch page fault in the RT thread). The RT thread starts with one active slot.
+pub fn build(
+    telemetry_capacity: usize,
+) -> (RtEnds, GatewayEnds, Consumer<Event>, Box<ReferenceSlot>) {
+    let (mut telemetry_tx, mut telemetry_rx) = RingBuffer::new(telemetry_capacity);
+    for _ in 0..telemetry_capacity {
+        if telemetry_tx.push(TelemetryRecord::ZERO).is_err() {
+            break;
+        }
+    }
+    while telemetry_rx.pop().is_ok() {}
+    let (events_tx, events_rx) = RingBuffer::new(1024);
+    let (commands_tx, commands_rx) = RingBuffer::new(64);
+    let (slots_in_tx, slots_in_rx) = RingBuffer::new(N_REFERENCE_SLOTS + 1);
+    let (slots_out_tx, slots_out_rx) = RingBuffer::new(N_REFERENCE_SLOTS + 1);
+    let idle_slots = (1..N_REFERENCE_SLOTS)
+        .map(|_| Box::new(ReferenceSlot::empty()))
+        .collect();
+    (
+        RtEnds {
+            telemetry: telemetry_tx,
+            events: events_tx,
+            commands: commands_rx,
+            slots_in: slots_in_rx,
+            slots_out: slots_out_tx,
+        },
+        GatewayEnds {
+            telemetry: telemetry_rx,
+            commands: commands_tx,
+            slots_in: slots_in_tx,
+            slots_out: slots_out_rx,
+            idle_slots,
+        },
+        events_rx,
+        Box::new(ReferenceSlot::empty()),
+    )
+}

@@ -1,0 +1,754 @@
+//! The RT thread: real-time setup, then one control cycle per period — sleep to the absolute
+//! deadline (or, in lockstep, wait for the plant's answer) → newest sensor frame (bounded poll)
+//! → gateway commands at the cycle boundary → supervisor → reference → `Controller::step` →
+//! command → one telemetry record and any events into preallocated rings.
+//!
+//! Inside [`RtLoop::run_cycle`] there is no allocation, no logging, no lock and no system call
+//! but `clock_gettime` and `clock_nanosleep` (lockstep adds `sched_yield` while it waits for
+//! the plant). The counting-allocator test in `daemon/tests/` checks it over 10 000 cycles.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+use hdrhistogram::Histogram;
+use tdcim_control::trajectory::ReferenceSample;
+use tdcim_control::{Controller, ControllerConfig, MAX_JOINTS, Nanos, StepInput, StepOutput};
+use tdcim_shm_types::{
+    COMMAND_FLAG_LOCKSTEP, CommandFrame, MODE_DISABLED, MODE_TORQUE, SensorFrame,
+    TELEMETRY_FLAG_HOLDING, TELEMETRY_FLAG_LOCKSTEP, TELEMETRY_FLAG_OVERRUN,
+    TELEMETRY_FLAG_SENSOR_MISS, TelemetryFrame,
+};
+
+use crate::backend::PlantPorts;
+use crate::ring::{
+    Event, Reference, ReferenceSlot, RtCommand, RtEnds, SharedStatus, TelemetryRecord,
+};
+use crate::supervisor::{CycleInput, Reason, Request, State, Supervisor, Transitions};
+use crate::sys;
+
+/// Fixed settings of the loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoopSettings {
+    /// Control period, ns.
+    pub period_ns: u64,
+    /// Lockstep with the plant's simulated clock (no sleeping).
+    pub lockstep: bool,
+    /// Real time: sensor poll budget from the planned wake-up, ns.
+    pub sensor_deadline_ns: u64,
+    /// Lockstep: how long to wait for the plant's answer before counting a miss, ns.
+    pub lockstep_timeout_ns: u64,
+    /// Misses in a row that make a fault.
+    pub sensor_timeout_cycles: u32,
+    /// Joints in use.
+    pub n_joints: usize,
+    /// Duration of the controlled stop, s.
+    pub stop_time_s: f64,
+}
+
+/// Timing histograms of the loop, ns (preallocated; recording never allocates).
+pub struct LoopHistograms {
+    /// Actual minus planned wake-up.
+    pub wakeup_latency_ns: Histogram<u64>,
+    /// Sensor poll time.
+    pub sensor_wait_ns: Histogram<u64>,
+    /// Frame to command (supervisor, reference, step).
+    pub compute_ns: Histogram<u64>,
+    /// Publishing the command.
+    pub send_ns: Histogram<u64>,
+}
+
+impl LoopHistograms {
+    fn new() -> Result<LoopHistograms, hdrhistogram::CreationError> {
+        let make = || Histogram::<u64>::new_with_bounds(1, 10_000_000_000, 3);
+        Ok(LoopHistograms {
+            wakeup_latency_ns: make()?,
+            sensor_wait_ns: make()?,
+            compute_ns: make()?,
+            send_ns: make()?,
+        })
+    }
+}
+
+/// Totals of a run, for the final report.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LoopTotals {
+    /// Cycles run.
+    pub cycles: u64,
+    /// Cycles that overran their period.
+    pub overruns: u64,
+    /// Whole periods skipped after overruns.
+    pub skipped_periods: u64,
+    /// Cycles without a fresh sensor frame.
+    pub sensor_misses: u64,
+    /// Telemetry records dropped (ring full).
+    pub telemetry_drops: u64,
+}
+
+/// The loop's whole state; everything is allocated in [`RtLoop::new`].
+pub struct RtLoop {
+    settings: LoopSettings,
+    ports: PlantPorts,
+    ends: RtEnds,
+    status: Arc<SharedStatus>,
+    controller: Controller,
+    supervisor: Supervisor,
+    active: Box<ReferenceSlot>,
+    next: Option<Box<ReferenceSlot>>,
+    pending_request: Option<Request>,
+    sensor: SensorFrame,
+    scratch: SensorFrame,
+    command: CommandFrame,
+    record: TelemetryRecord,
+    input: StepInput,
+    output: StepOutput,
+    reference: ReferenceSample,
+    hold: ReferenceSample,
+    joint_enable_mask: u32,
+    last_sensor_seq: u64,
+    last_sensor_monotonic_ns: u64,
+    last_measurement_ns: Option<u64>,
+    consecutive_misses: u32,
+    command_seq: u64,
+    trajectory_start_ns: u64,
+    paused_ns: u64,
+    trajectory_time_s: f64,
+    trajectory_done: bool,
+    stop_param_s: f64,
+    stop_rate: f64,
+    stop_done: bool,
+    next_deadline_ns: u64,
+    totals: LoopTotals,
+    histograms: LoopHistograms,
+    ended: bool,
+}
+
+/// Why the loop could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum RtLoopError {
+    /// The controller configuration is invalid.
+    #[error("controller: {0}")]
+    Controller(tdcim_control::ConfigError),
+    /// A histogram could not be created.
+    #[error("histogram: {0}")]
+    Histogram(hdrhistogram::CreationError),
+}
+
+impl RtLoop {
+    /// Builds the loop; `initial` is a prepared reference (`--trajectory`) and `autostart`
+    /// starts it on the first valid sensor frame.
+    pub fn new(
+        settings: LoopSettings,
+        controller_config: ControllerConfig,
+        ports: PlantPorts,
+        ends: RtEnds,
+        status: Arc<SharedStatus>,
+        active: Box<ReferenceSlot>,
+        initial: Option<Box<ReferenceSlot>>,
+        autostart: bool,
+    ) -> Result<RtLoop, RtLoopError> {
+        let controller = Controller::new(controller_config).map_err(RtLoopError::Controller)?;
+        let joint_enable_mask = if settings.n_joints >= 32 {
+            u32::MAX
+        } else {
+            (1u32 << settings.n_joints) - 1
+        };
+        let n_joints = settings.n_joints.min(MAX_JOINTS) as u16;
+        let mut record = TelemetryRecord::ZERO;
+        record.frame = TelemetryFrame::new(n_joints);
+        Ok(RtLoop {
+            settings,
+            ports,
+            ends,
+            status,
+            controller,
+            supervisor: Supervisor::new(settings.sensor_timeout_cycles),
+            active,
+            next: initial,
+            pending_request: if autostart {
+                Some(Request::Start)
+            } else {
+                None
+            },
+            sensor: SensorFrame::zeroed(),
+            scratch: SensorFrame::zeroed(),
+            command: CommandFrame::new(n_joints),
+            record,
+            input: StepInput::ZERO,
+            output: StepOutput::ZERO,
+            reference: ReferenceSample::ZERO,
+            hold: ReferenceSample::ZERO,
+            joint_enable_mask,
+            last_sensor_seq: 0,
+            last_sensor_monotonic_ns: 0,
+            last_measurement_ns: None,
+            consecutive_misses: 0,
+            command_seq: 0,
+            trajectory_start_ns: 0,
+            paused_ns: 0,
+            trajectory_time_s: 0.0,
+            trajectory_done: false,
+            stop_param_s: 0.0,
+            stop_rate: 1.0,
+            stop_done: false,
+            next_deadline_ns: 0,
+            totals: LoopTotals::default(),
+            histograms: LoopHistograms::new().map_err(RtLoopError::Histogram)?,
+            ended: false,
+        })
+    }
+
+    /// The current state.
+    pub fn state(&self) -> State {
+        self.supervisor.state()
+    }
+
+    /// Totals so far.
+    pub fn totals(&self) -> LoopTotals {
+        self.totals
+    }
+
+    /// The timing histograms.
+    pub fn histograms(&self) -> &LoopHistograms {
+        &self.histograms
+    }
+
+    /// Gives up the loop, keeping its histograms.
+    pub fn into_histograms(self) -> LoopHistograms {
+        self.histograms
+    }
+
+    /// Whether the loop has finished its shutdown.
+    pub fn ended(&self) -> bool {
+        self.ended
+    }
+
+    /// Runs cycles until shutdown completes.
+    pub fn run(&mut self) {
+        while !self.ended {
+            self.run_cycle();
+        }
+    }
+
+    /// Runs `n_cycles` cycles (or fewer if the loop ends).
+    pub fn run_cycles(&mut self, n_cycles: u64) {
+        for _ in 0..n_cycles {
+            if self.ended {
+                return;
+            }
+            self.run_cycle();
+        }
+    }
+
+    fn emit(&mut self, event: Event) {
+        // A full event ring loses the event; the telemetry still shows the state.
+        let _ = self.ends.events.push(event);
+    }
+
+    fn emit_transitions(&mut self, transitions: &Transitions) {
+        let cycle = self.totals.cycles;
+        for transition in transitions.iter() {
+            let _ = self.ends.events.push(Event::Transition {
+                cycle,
+                transition: *transition,
+            });
+        }
+        if let Some(request) = transitions.rejected {
+            let state = self.supervisor.state();
+            self.emit(Event::Rejected {
+                cycle,
+                request,
+                state,
+            });
+        }
+    }
+
+    /// Waits for the sensor frame of this cycle; returns whether a fresh one arrived.
+    fn wait_sensor(&mut self, cycle_start_ns: u64) -> bool {
+        let lockstep = self.settings.lockstep;
+        let deadline_ns = if lockstep {
+            cycle_start_ns + self.settings.lockstep_timeout_ns
+        } else {
+            self.next_deadline_ns + self.settings.sensor_deadline_ns
+        };
+        let mut n_spins: u32 = 0;
+        loop {
+            if let Ok(true) = self.ports.poll_newest(&mut self.scratch) {
+                let frame = &self.scratch;
+                let new = frame.seq != self.last_sensor_seq
+                    || frame.monotonic_ns != self.last_sensor_monotonic_ns;
+                let answers = !lockstep
+                    || self.command_seq == 0
+                    || frame.applied_command_seq >= self.command_seq
+                    || frame.applied_command_seq == 0;
+                if new && answers {
+                    self.sensor = *frame;
+                    self.last_sensor_seq = frame.seq;
+                    self.last_sensor_monotonic_ns = frame.monotonic_ns;
+                    return true;
+                }
+            }
+            let now_ns = sys::monotonic_ns();
+            if now_ns >= deadline_ns {
+                return false;
+            }
+            if lockstep
+                && self.status.shutdown.load(Ordering::Relaxed)
+                && now_ns >= cycle_start_ns + 20_000_000
+            {
+                return false;
+            }
+            n_spins = n_spins.wrapping_add(1);
+            if lockstep && n_spins % 32 == 0 {
+                std::thread::yield_now();
+            } else {
+                std::hint::spin_loop();
+            }
+        }
+    }
+
+    fn drain_commands(&mut self) {
+        while let Ok(command) = self.ends.commands.pop() {
+            match command {
+                RtCommand::Request(request) => self.pending_request = Some(request),
+                RtCommand::SetParams(config) => {
+                    if self.controller.reconfigure(config).is_ok() {
+                        let cycle = self.totals.cycles;
+                        self.emit(Event::Reconfigured { cycle });
+                    }
+                }
+            }
+        }
+        while let Ok(slot) = self.ends.slots_in.pop() {
+            if let Some(old) = self.next.replace(slot) {
+                self.give_back(old);
+            }
+        }
+    }
+
+    fn give_back(&mut self, slot: Box<ReferenceSlot>) {
+        if let Err(rtrb::PushError::Full(slot)) = self.ends.slots_out.push(slot) {
+            // Cannot happen (the ring holds every slot there is); never free in the RT thread.
+            core::mem::forget(slot);
+        }
+    }
+
+    fn measured_hold(&mut self) {
+        self.hold = ReferenceSample::ZERO;
+        let n = self.settings.n_joints;
+        self.hold.q_rad[..n].copy_from_slice(&self.sensor.q_rad[..n]);
+    }
+
+    fn on_transitions(&mut self, transitions: &Transitions, measurement_ns: u64) {
+        for transition in transitions.iter() {
+            match (transition.to, transition.reason) {
+                (State::Ready, Reason::FirstSensorFrame) => self.measured_hold(),
+                (State::Ready, Reason::Requested(Request::ResetFault)) => {
+                    self.controller.reset(&[0.0; MAX_JOINTS]);
+                    self.last_measurement_ns = None;
+                    self.measured_hold();
+                }
+                (State::Ready, Reason::TrajectoryDone) => self.hold = self.reference,
+                (State::Ready, Reason::StopDone) => {
+                    self.hold = self.reference;
+                    self.hold.qd_rad_s = [0.0; MAX_JOINTS];
+                    self.hold.qdd_rad_s2 = [0.0; MAX_JOINTS];
+                }
+                (State::Running, _) => {
+                    if let Some(slot) = self.next.take() {
+                        let old = core::mem::replace(&mut self.active, slot);
+                        self.give_back(old);
+                    }
+                    self.trajectory_start_ns = measurement_ns;
+                    self.paused_ns = 0;
+                    self.trajectory_done = false;
+                    let cycle = self.totals.cycles;
+                    let trajectory_id = self.active.trajectory_id;
+                    self.status
+                        .trajectory_id
+                        .store(trajectory_id, Ordering::Relaxed);
+                    self.status
+                        .trajectory_points
+                        .store(self.active.n_points, Ordering::Relaxed);
+                    self.emit(Event::ReferenceLoaded {
+                        cycle,
+                        trajectory_id,
+                    });
+                }
+                (State::Stopping, _) => {
+                    self.stop_param_s = self.trajectory_time_s;
+                    self.stop_rate = 1.0;
+                    self.stop_done = false;
+                }
+                (State::Fault, _) => self.controller.set_applied_torque(&[0.0; MAX_JOINTS]),
+                _ => {}
+            }
+        }
+    }
+
+    fn sample_active(&self, t_s: f64, out: &mut ReferenceSample) {
+        match &self.active.reference {
+            Reference::Scenario(trajectory) => trajectory.sample(t_s, out),
+            Reference::Empty => *out = self.hold,
+        }
+    }
+
+    /// Computes this cycle's reference for the state; `dt_s` is the measured period.
+    fn update_reference(&mut self, measurement_ns: u64, dt_ns: u64) {
+        match self.supervisor.state() {
+            State::Running => {
+                if self.supervisor.holding() {
+                    self.paused_ns = self.paused_ns.saturating_add(dt_ns);
+                    // Hold the setpoint reached: the trajectory clock is paused.
+                    self.reference.qd_rad_s = [0.0; MAX_JOINTS];
+                    self.reference.qdd_rad_s2 = [0.0; MAX_JOINTS];
+                    return;
+                }
+                let elapsed_ns = measurement_ns
+                    .saturating_sub(self.trajectory_start_ns)
+                    .saturating_sub(self.paused_ns);
+                let t_s = Nanos(elapsed_ns).as_secs_f64();
+                self.trajectory_time_s = t_s;
+                let mut reference = ReferenceSample::ZERO;
+                self.sample_active(t_s, &mut reference);
+                self.reference = reference;
+                self.trajectory_done = t_s >= self.active.duration_s();
+            }
+            State::Stopping => {
+                // Time scaling s' = rate, rate falling linearly to 0 over stop_time_s: the
+                // path is kept and the velocity goes smoothly to rest.
+                let dt_s = Nanos(dt_ns).as_secs_f64();
+                let rate_slope = -1.0 / self.settings.stop_time_s;
+                self.stop_rate = (self.stop_rate + rate_slope * dt_s).max(0.0);
+                self.stop_param_s += self.stop_rate * dt_s;
+                let mut reference = ReferenceSample::ZERO;
+                self.sample_active(self.stop_param_s, &mut reference);
+                let rate = self.stop_rate;
+                let accel_term = if rate > 0.0 { rate_slope } else { 0.0 };
+                for joint_idx in 0..self.settings.n_joints {
+                    let qd = reference.qd_rad_s[joint_idx];
+                    reference.qdd_rad_s2[joint_idx] =
+                        reference.qdd_rad_s2[joint_idx] * rate * rate + qd * accel_term;
+                    reference.qd_rad_s[joint_idx] = qd * rate;
+                }
+                self.reference = reference;
+                self.trajectory_time_s = self.stop_param_s;
+                self.stop_done = rate <= 0.0 || self.stop_param_s >= self.active.duration_s();
+            }
+            _ => self.reference = self.hold,
+        }
+    }
+
+    /// One cycle.
+    pub fn run_cycle(&mut self) {
+        let period_ns = self.settings.period_ns;
+        let lockstep = self.settings.lockstep;
+        if self.next_deadline_ns == 0 {
+            self.next_deadline_ns = sys::monotonic_ns() + period_ns;
+        }
+        let wake_ns = if lockstep {
+            sys::monotonic_ns()
+        } else {
+            sys::sleep_until_ns(self.next_deadline_ns);
+            sys::monotonic_ns()
+        };
+        let wakeup_latency_ns = if lockstep {
+            0
+        } else {
+            wake_ns.saturating_sub(self.next_deadline_ns)
+        };
+        self.totals.cycles += 1;
+        let cycle = self.totals.cycles;
+
+        let fresh = self.wait_sensor(wake_ns);
+        let sensor_ns = sys::monotonic_ns();
+        let sensor_wait_ns = sensor_ns.saturating_sub(wake_ns);
+        let mut flags = if lockstep { TELEMETRY_FLAG_LOCKSTEP } else { 0 };
+        if fresh {
+            self.consecutive_misses = 0;
+        } else {
+            if self.consecutive_misses == 0 && self.supervisor.state() != State::Init {
+                self.emit(Event::SensorMissStreak { cycle });
+            }
+            self.consecutive_misses = self.consecutive_misses.saturating_add(1);
+            if self.supervisor.state() != State::Init {
+                self.totals.sensor_misses += 1;
+            }
+            flags |= TELEMETRY_FLAG_SENSOR_MISS;
+        }
+
+        self.drain_commands();
+        let shutdown = self.status.shutdown.load(Ordering::Relaxed);
+        if shutdown && self.supervisor.state() == State::Running {
+            self.pending_request = Some(Request::Stop);
+        }
+
+        let n = self.settings.n_joints;
+        let header_ok = self.sensor.validate().is_ok() && self.sensor.header.n_joints as usize == n;
+        let finite = self.sensor.q_rad[..n].iter().all(|value| value.is_finite())
+            && self.sensor.qd_rad_s[..n]
+                .iter()
+                .all(|value| value.is_finite());
+        let request = self.pending_request.take();
+        let trajectory_ready =
+            self.next.is_some() || !matches!(self.active.reference, Reference::Empty);
+        let input = CycleInput {
+            sensor_fresh: fresh,
+            sensor_header_ok: header_ok,
+            sensor_finite: finite,
+            consecutive_misses: self.consecutive_misses,
+            request,
+            trajectory_ready,
+            trajectory_done: self.trajectory_done,
+            stop_done: self.stop_done,
+        };
+        let transitions = self.supervisor.step(&input);
+        // Lockstep measures on the plant's clock; real time on the sensor's monotonic stamp.
+        let measurement_ns = if lockstep {
+            self.sensor.sim_time_ns
+        } else {
+            self.sensor.monotonic_ns
+        };
+        self.on_transitions(&transitions, measurement_ns);
+        self.emit_transitions(&transitions);
+        if self.supervisor.state() != State::Running {
+            self.trajectory_done = false;
+        }
+        if self.supervisor.state() != State::Stopping {
+            self.stop_done = false;
+        }
+
+        // Control step (only on a fresh, valid frame while torque is on).
+        let mut send = false;
+        let state = self.supervisor.state();
+        if state.torque_on() && fresh {
+            let dt_ns = match self.last_measurement_ns {
+                Some(previous_ns) => measurement_ns.saturating_sub(previous_ns),
+                None => period_ns,
+            };
+            self.last_measurement_ns = Some(measurement_ns);
+            self.update_reference(measurement_ns, dt_ns);
+            let input = &mut self.input;
+            input.now = Nanos(measurement_ns);
+            input.dt = Nanos(dt_ns);
+            input.q_rad = self.sensor.q_rad;
+            input.qd_rad_s = self.sensor.qd_rad_s;
+            input.q_des_rad = self.reference.q_rad;
+            input.qd_des_rad_s = self.reference.qd_rad_s;
+            input.qdd_des_rad_s2 = self.reference.qdd_rad_s2;
+            self.controller.step(&self.input, &mut self.output);
+            if self.output.tau_nm[..n].iter().all(|tau| tau.is_finite()) {
+                self.command.mode = MODE_TORQUE;
+                self.command.torque_nm = self.output.tau_nm;
+            } else {
+                let transitions = self.supervisor.non_finite_torque();
+                self.on_transitions(&transitions, measurement_ns);
+                self.emit_transitions(&transitions);
+            }
+            send = true;
+        } else if state.torque_on() && !lockstep {
+            // A missed frame in real time: repeat the last torque, which keeps the drive's
+            // watchdog fed; the plant answers with a new frame.
+            send = true;
+        } else if !state.torque_on() {
+            self.last_measurement_ns = if fresh {
+                Some(measurement_ns)
+            } else {
+                self.last_measurement_ns
+            };
+            // Torque off; in lockstep answer only fresh frames so the plant clock keeps pace.
+            send = fresh || !lockstep;
+        }
+        if !self.supervisor.state().torque_on() {
+            self.command.mode = MODE_DISABLED;
+            self.command.torque_nm = [0.0; MAX_JOINTS];
+        }
+        let compute_done_ns = sys::monotonic_ns();
+        if send && (fresh || self.command_seq > 0 || !lockstep) {
+            self.command_seq += 1;
+            self.command.seq = self.command_seq;
+            self.command.answers_seq = self.sensor.seq;
+            self.command.period_ns = period_ns;
+            self.command.flags = if lockstep { COMMAND_FLAG_LOCKSTEP } else { 0 };
+            self.command.joint_enable_mask = self.joint_enable_mask;
+            self.command.sent_monotonic_ns = compute_done_ns;
+            let _ = self.ports.send(&self.command);
+        }
+        let sent_ns = sys::monotonic_ns();
+
+        // Pacing: next deadline; an overrun skips whole periods (no catch-up burst).
+        if !lockstep {
+            self.next_deadline_ns += period_ns;
+            if sent_ns >= self.next_deadline_ns {
+                let behind = (sent_ns - self.next_deadline_ns) / period_ns + 1;
+                self.next_deadline_ns += behind * period_ns;
+                self.totals.overruns += 1;
+                self.totals.skipped_periods += behind;
+                flags |= TELEMETRY_FLAG_OVERRUN;
+            }
+        }
+        if self.supervisor.holding() {
+            flags |= TELEMETRY_FLAG_HOLDING;
+        }
+
+        let histograms = &mut self.histograms;
+        histograms
+            .wakeup_latency_ns
+            .saturating_record(wakeup_latency_ns.max(1));
+        histograms
+            .sensor_wait_ns
+            .saturating_record(sensor_wait_ns.max(1));
+        let compute_ns = compute_done_ns.saturating_sub(sensor_ns);
+        histograms.compute_ns.saturating_record(compute_ns.max(1));
+        histograms
+            .send_ns
+            .saturating_record(sent_ns.saturating_sub(compute_done_ns).max(1));
+
+        self.publish_telemetry(
+            cycle,
+            wake_ns,
+            wakeup_latency_ns,
+            sensor_wait_ns,
+            compute_ns,
+            flags,
+            measurement_ns,
+        );
+
+        let state = self.supervisor.state();
+        if shutdown && matches!(state, State::Ready | State::Init | State::Fault)
+            || (shutdown && self.consecutive_misses >= 2)
+        {
+            // Controlled stop done (or the plant is gone): torque off and end.
+            self.command.mode = MODE_DISABLED;
+            self.command.torque_nm = [0.0; MAX_JOINTS];
+            self.command_seq += 1;
+            self.command.seq = self.command_seq;
+            self.command.sent_monotonic_ns = sys::monotonic_ns();
+            let _ = self.ports.send(&self.command);
+            self.ended = true;
+            self.emit(Event::LoopEnded { cycle });
+            self.status.loop_ended.store(true, Ordering::Release);
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn publish_telemetry(
+        &mut self,
+        cycle: u64,
+        wake_ns: u64,
+        wakeup_latency_ns: u64,
+        sensor_wait_ns: u64,
+        compute_ns: u64,
+        flags: u32,
+        measurement_ns: u64,
+    ) {
+        let n = self.settings.n_joints;
+        let status = &self.status;
+        let gateway_drops = status.gateway_drops.load(Ordering::Relaxed);
+        let frame = &mut self.record.frame;
+        frame.cycle = cycle;
+        frame.monotonic_ns = if self.settings.lockstep {
+            wake_ns
+        } else {
+            self.next_deadline_ns
+        };
+        frame.sensor_seq = self.sensor.seq;
+        frame.wakeup_latency_ns = wakeup_latency_ns;
+        frame.sensor_wait_ns = sensor_wait_ns;
+        frame.compute_ns = compute_ns;
+        frame.overrun_count = self.totals.overruns;
+        frame.sensor_misses = self.totals.sensor_misses;
+        frame.telemetry_drops = self.totals.telemetry_drops + gateway_drops;
+        frame.state = self.supervisor.state().as_u32();
+        frame.fault_code = self.supervisor.fault_code();
+        frame.flags = flags;
+        frame.saturated_mask = self.output.diag.saturated_mask;
+        frame.trajectory_id = self.active.trajectory_id;
+        frame.trajectory_time_s = self.trajectory_time_s;
+        frame.q_rad[..n].copy_from_slice(&self.sensor.q_rad[..n]);
+        frame.qd_rad_s[..n].copy_from_slice(&self.sensor.qd_rad_s[..n]);
+        frame.q_des_rad[..n].copy_from_slice(&self.reference.q_rad[..n]);
+        frame.qd_des_rad_s[..n].copy_from_slice(&self.reference.qd_rad_s[..n]);
+        frame.qdd_des_rad_s2[..n].copy_from_slice(&self.reference.qdd_rad_s2[..n]);
+        frame.e_rad[..n].copy_from_slice(&self.output.diag.e_rad[..n]);
+        frame.tau_nm[..n].copy_from_slice(&self.command.torque_nm[..n]);
+        frame.hhat_nm[..n].copy_from_slice(&self.output.diag.hhat_nm[..n]);
+        frame.eps[..n].copy_from_slice(&self.output.diag.eps_rad_s2[..n]);
+        let state = frame.state;
+        let fault_code = frame.fault_code;
+        self.record.measurement_time_ns = measurement_ns;
+        if self.ends.telemetry.push(self.record).is_err() {
+            self.totals.telemetry_drops += 1;
+            status
+                .rt_drops
+                .store(self.totals.telemetry_drops, Ordering::Relaxed);
+        }
+        status.heartbeat.store(cycle, Ordering::Release);
+        if flags & TELEMETRY_FLAG_SENSOR_MISS == 0 {
+            status.good_cycles.fetch_add(1, Ordering::Relaxed);
+        }
+        status.state.store(state, Ordering::Relaxed);
+        status.fault_code.store(fault_code, Ordering::Relaxed);
+        status.flags.store(flags, Ordering::Relaxed);
+        status
+            .overruns
+            .store(self.totals.overruns, Ordering::Relaxed);
+        status
+            .sensor_misses
+            .store(self.totals.sensor_misses, Ordering::Relaxed);
+        for joint_idx in 0..n {
+            status.q_rad_bits[joint_idx]
+                .store(self.sensor.q_rad[joint_idx].to_bits(), Ordering::Relaxed);
+        }
+    }
+}
+
+/// What real-time setup achieved; warnings name the missing capability or rlimit.
+#[derive(Debug, Default)]
+pub struct RtSetupReport {
+    /// Settings that could not be applied (best effort continues).
+    pub warnings: Vec<String>,
+    /// Held open while the loop runs.
+    pub dma_latency: Option<sys::CpuDmaLatency>,
+}
+
+/// Applies the real-time settings to the calling thread; with `require_rt` the first failure
+/// is an error, otherwise failures become warnings.
+pub fn setup_realtime(rt: &crate::config::RtSection) -> Result<RtSetupReport, String> {
+    let mut report = RtSetupReport::default();
+    let problem = |message: String, report: &mut RtSetupReport| -> Result<(), String> {
+        if rt.require_rt {
+            Err(message)
+        } else {
+            report.warnings.push(message);
+            Ok(())
+        }
+    };
+    if rt.lock_memory
+        && let Err(error) = sys::lock_all_memory()
+    {
+        problem(error.to_string(), &mut report)?;
+    }
+    sys::prefault_stack(rt.stack_prefault_bytes);
+    if let Some(cpu) = rt.cpu {
+        let pinned = core_affinity::get_core_ids()
+            .and_then(|ids| ids.into_iter().find(|id| id.id == cpu))
+            .map(core_affinity::set_for_current)
+            .unwrap_or(false);
+        if !pinned {
+            problem(
+                format!("could not pin the RT thread to CPU {cpu}"),
+                &mut report,
+            )?;
+        }
+    }
+    if let Err(error) = sys::set_fifo_priority(rt.priority) {
+        problem(error.to_string(), &mut report)?;
+    }
+    if rt.cpu_dma_latency {
+        match sys::CpuDmaLatency::hold_zero() {
+            Ok(guard) => report.dma_latency = Some(guard),
+            Err(error) => problem(error.to_string(), &mut report)?,
+        }
+    }
+    Ok(report)
+}

@@ -1,0 +1,327 @@
+//! `tdcim-plant-sim serve`: the scenario's plant ([`offline::Rig`]) behind iceoryx2, answering
+//! each `CommandFrame` with the next `SensorFrame`, like a drive on a bus.
+//!
+//! - Lockstep: each new command advances the simulated clock by exactly one period with its
+//!   torque, then the plant measures and publishes; the same call sequence as an offline run,
+//!   so the numbers are the same bit for bit.
+//! - Real time: on each command the plant first integrates the wall-clock time that elapsed
+//!   since the previous one with the previous torque held, measures, publishes, then holds the
+//!   new torque. Without commands it keeps integrating (every 10 ms) and publishing.
+//! - Drive watchdog: no command for `--watchdog-ms` → torque zero, `PLANT_WATCHDOG_TRIPPED`
+//!   in `plant_status`, one line on stderr; the next command re-enables.
+//!
+//! Services: the plant **creates** (open_or_create) the sensor and command services with the
+//! frozen RT topology (1 publisher, 1 subscriber, buffer 1, safe overflow, history 0) and
+//! tdcimd only opens them, retrying while they do not exist, so either may start first. While
+//! no command has answered its newest frame the plant republishes that frame every 10 ms, so a
+//! (re)starting daemon always finds one. SIGTERM / SIGINT end it with exit code 0.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use iceoryx2::prelude::*;
+use nix::sys::signal::{SigSet, Signal};
+use nix::sys::signalfd::{SfdFlags, SignalFd};
+use tdcim_control::{MAX_JOINTS, Nanos};
+use tdcim_plant_sim::offline::{Measurement, Rig};
+use tdcim_plant_sim::scenario::Scenario;
+use tdcim_shm_types::{
+    COMMAND_SERVICE, CommandFrame, JOINT_STATUS_TORQUE_ENABLED, JOINT_STATUS_VALID, PLANT_LOCKSTEP,
+    PLANT_TORQUE_ENABLED, PLANT_WATCHDOG_TRIPPED, SENSOR_SERVICE, SensorFrame, service_name,
+};
+
+/// Options of `serve`.
+pub struct ServeOptions<'a> {
+    /// Scenario file.
+    pub scenario: &'a Path,
+    /// Lockstep mode.
+    pub lockstep: bool,
+    /// Service prefix.
+    pub instance: &'a str,
+    /// Drive watchdog, ms.
+    pub watchdog_ms: u64,
+}
+
+/// How long without an answer before the newest frame is published again.
+const REPUBLISH_INTERVAL: Duration = Duration::from_millis(10);
+
+fn monotonic_ns() -> u64 {
+    nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC)
+        .map(|ts| ts.tv_sec() as u64 * 1_000_000_000 + ts.tv_nsec() as u64)
+        .unwrap_or(0)
+}
+
+fn iox<E: core::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> anyhow::Error {
+    move |error| anyhow::anyhow!("{what}: {error:?}")
+}
+
+struct Frames {
+    frame: SensorFrame,
+    n_joints: usize,
+}
+
+impl Frames {
+    fn fill(&mut self, measurement: &Measurement, tau_nm: &[f64; MAX_JOINTS], status: u32) {
+        let frame = &mut self.frame;
+        frame.seq += 1;
+        frame.monotonic_ns = monotonic_ns();
+        frame.sim_time_ns = measurement.t.0;
+        frame.plant_status = status;
+        for joint_idx in 0..self.n_joints {
+            frame.joint_status[joint_idx] = JOINT_STATUS_VALID
+                | if status & PLANT_TORQUE_ENABLED != 0 {
+                    JOINT_STATUS_TORQUE_ENABLED
+                } else {
+                    0
+                };
+        }
+        frame.q_rad = measurement.q_rad;
+        frame.qd_rad_s = measurement.qd_rad_s;
+        frame.tau_measured_nm = *tau_nm;
+    }
+}
+
+/// Runs the plant process until SIGTERM or SIGINT.
+pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
+    let mut signals = SigSet::empty();
+    signals.add(Signal::SIGTERM);
+    signals.add(Signal::SIGINT);
+    signals.thread_block().context("blocking SIGTERM/SIGINT")?;
+    let signal_fd =
+        SignalFd::with_flags(&signals, SfdFlags::SFD_NONBLOCK).context("creating a signalfd")?;
+
+    let scenario = Scenario::load(options.scenario)?;
+    let n_joints = scenario.n_joints();
+    let mut rig = Rig::new(&scenario)
+        .map_err(|error| anyhow::anyhow!("{}: plant: {error}", scenario.path.display()))?;
+    let period = scenario.period;
+
+    set_log_level(LogLevel::Error);
+    // A crashed predecessor (plant or daemon) may still hold a port slot of our services.
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Dead(view) = state {
+            let _ = view.try_remove_stale_resources();
+        }
+        CallbackProgression::Continue
+    });
+    let node = NodeBuilder::new()
+        .name(&"tdcim-plant-sim".try_into().map_err(iox("node name"))?)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(iox("create node"))?;
+    let sensor_name = service_name(options.instance, SENSOR_SERVICE)
+        .map_err(|error| anyhow::anyhow!("--instance: {error}"))?;
+    let command_name = service_name(options.instance, COMMAND_SERVICE)
+        .map_err(|error| anyhow::anyhow!("--instance: {error}"))?;
+    let sensor_service = node
+        .service_builder(
+            &sensor_name
+                .as_str()
+                .try_into()
+                .map_err(iox("service name"))?,
+        )
+        .publish_subscribe::<SensorFrame>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .max_nodes(4)
+        .history_size(0)
+        .subscriber_max_buffer_size(1)
+        .subscriber_max_borrowed_samples(1)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(iox("create the sensor service"))?;
+    let command_service = node
+        .service_builder(
+            &command_name
+                .as_str()
+                .try_into()
+                .map_err(iox("service name"))?,
+        )
+        .publish_subscribe::<CommandFrame>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .max_nodes(4)
+        .history_size(0)
+        .subscriber_max_buffer_size(1)
+        .subscriber_max_borrowed_samples(1)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(iox("create the command service"))?;
+    let publisher = sensor_service
+        .publisher_builder()
+        .max_loaned_samples(1)
+        .create()
+        .map_err(iox(
+            "create the sensor publisher (is another plant running?)",
+        ))?;
+    let subscriber = command_service
+        .subscriber_builder()
+        .create()
+        .map_err(iox("create the command subscriber"))?;
+
+    let watchdog = Duration::from_millis(options.watchdog_ms.max(1));
+    let lockstep_status = if options.lockstep { PLANT_LOCKSTEP } else { 0 };
+    let mut frames = Frames {
+        frame: SensorFrame::new(n_joints as u16),
+        n_joints,
+    };
+    let mut held_tau_nm = [0.0; MAX_JOINTS];
+    let mut torque_enabled = false;
+    let mut tripped = false;
+    let mut last_command_seq = 0;
+    let mut last_command_at = Instant::now();
+    let mut last_advance_at = Instant::now();
+    let mut last_publish_at = Instant::now();
+    let mut answered = false;
+    let mut last_signal_check = Instant::now();
+    let mut n_commands: u64 = 0;
+    let mut command = CommandFrame::zeroed();
+
+    let measurement = rig.measure(period);
+    frames.fill(&measurement, &held_tau_nm, lockstep_status);
+    publisher
+        .send_copy(frames.frame)
+        .map_err(iox("publish the first sensor frame"))?;
+    eprintln!(
+        "tdcim-plant-sim serve: {} ({} joints), {} mode, instance `{}`, drive watchdog {} ms",
+        scenario.name,
+        n_joints,
+        if options.lockstep {
+            "lockstep"
+        } else {
+            "real-time"
+        },
+        options.instance,
+        watchdog.as_millis()
+    );
+
+    let mut n_spins: u32 = 0;
+    loop {
+        let mut fresh = false;
+        while let Ok(Some(sample)) = subscriber.receive() {
+            if sample.validate().is_ok() && sample.seq != last_command_seq {
+                command = *sample;
+                fresh = true;
+            }
+        }
+        let now = Instant::now();
+        if fresh {
+            last_command_seq = command.seq;
+            last_command_at = now;
+            n_commands += 1;
+            if tripped {
+                tripped = false;
+                eprintln!("tdcim-plant-sim serve: commands again, drive watchdog cleared");
+            }
+            let mut tau_nm = [0.0; MAX_JOINTS];
+            for joint_idx in 0..n_joints {
+                if command.is_joint_enabled(joint_idx) && command.torque_nm[joint_idx].is_finite() {
+                    tau_nm[joint_idx] = command.torque_nm[joint_idx];
+                }
+            }
+            let enabled = command.is_joint_enabled(0);
+            if options.lockstep {
+                if command.answers_seq == frames.frame.seq {
+                    let dt = if command.period_ns > 0 {
+                        Nanos(command.period_ns)
+                    } else {
+                        period
+                    };
+                    rig.apply(&tau_nm, dt);
+                    held_tau_nm = tau_nm;
+                    torque_enabled = enabled;
+                    let measurement = rig.measure(period);
+                    frames.frame.applied_command_seq = command.seq;
+                    let status = lockstep_status
+                        | if torque_enabled {
+                            PLANT_TORQUE_ENABLED
+                        } else {
+                            0
+                        };
+                    frames.fill(&measurement, &held_tau_nm, status);
+                    let _ = publisher.send_copy(frames.frame);
+                    last_publish_at = now;
+                    answered = false;
+                } else {
+                    answered = true;
+                }
+            } else {
+                let elapsed = Nanos(now.duration_since(last_advance_at).as_nanos() as u64);
+                rig.apply(&held_tau_nm, elapsed);
+                last_advance_at = now;
+                let measurement = rig.measure(elapsed);
+                frames.frame.applied_command_seq = command.seq;
+                held_tau_nm = tau_nm;
+                torque_enabled = enabled;
+                let status = if torque_enabled {
+                    PLANT_TORQUE_ENABLED
+                } else {
+                    0
+                };
+                frames.fill(&measurement, &held_tau_nm, status);
+                let _ = publisher.send_copy(frames.frame);
+                last_publish_at = now;
+            }
+        } else {
+            if !tripped && n_commands > 0 && now.duration_since(last_command_at) > watchdog {
+                tripped = true;
+                held_tau_nm = [0.0; MAX_JOINTS];
+                torque_enabled = false;
+                eprintln!(
+                    "tdcim-plant-sim serve: drive watchdog: no command for {} ms, torque off",
+                    watchdog.as_millis()
+                );
+            }
+            let status = lockstep_status
+                | if torque_enabled {
+                    PLANT_TORQUE_ENABLED
+                } else {
+                    0
+                }
+                | if tripped { PLANT_WATCHDOG_TRIPPED } else { 0 };
+            if now.duration_since(last_publish_at) > REPUBLISH_INTERVAL {
+                if options.lockstep {
+                    // Nobody answered the newest frame: publish it again, unchanged but for
+                    // the status, so a daemon that (re)started finds it.
+                    let _ = answered;
+                    frames.frame.plant_status = status;
+                    let _ = publisher.send_copy(frames.frame);
+                } else {
+                    let elapsed = Nanos(now.duration_since(last_advance_at).as_nanos() as u64);
+                    rig.apply(&held_tau_nm, elapsed);
+                    last_advance_at = now;
+                    let measurement = rig.measure(elapsed);
+                    frames.fill(&measurement, &held_tau_nm, status);
+                    let _ = publisher.send_copy(frames.frame);
+                }
+                last_publish_at = now;
+            }
+        }
+        if now.duration_since(last_signal_check) > Duration::from_millis(2) {
+            last_signal_check = now;
+            if let Ok(Some(info)) = signal_fd.read_signal() {
+                let name = if info.ssi_signo == Signal::SIGINT as u32 {
+                    "SIGINT"
+                } else {
+                    "SIGTERM"
+                };
+                eprintln!(
+                    "tdcim-plant-sim serve: {name}: exiting after {n_commands} commands, plant time {} s",
+                    rig.state().t.as_secs_f64()
+                );
+                return Ok(());
+            }
+        }
+        if options.lockstep {
+            n_spins = n_spins.wrapping_add(1);
+            if n_spins % 32 == 0 {
+                std::thread::yield_now();
+            } else {
+                std::hint::spin_loop();
+            }
+        } else {
+            std::thread::sleep(Duration::from_micros(20));
+        }
+    }
+}
