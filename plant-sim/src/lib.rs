@@ -7,6 +7,7 @@
 #![forbid(unsafe_code)]
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
+pub mod can_drives;
 pub mod dynamics;
 pub mod friction;
 pub mod offline;

@@ -191,7 +191,7 @@ vm_boot() {
         -device virtio-9p-pci,fsdev=h,mount_tag=hostroot \
         -fsdev "local,id=o,path=$dir,security_model=none" \
         -device virtio-9p-pci,fsdev=o,mount_tag=out \
-        </dev/null 2>&1 | tr -d '\r' | tee "$dir/console.log"
+        </dev/null 2>&1 | sed -u 's/\r$//' | tee "$dir/console.log"
     rc=${PIPESTATUS[0]}
     t1=$(date +%s%N)
     vm_log "qemu exited with $rc after $(((t1 - t0) / 1000000)) ms"
