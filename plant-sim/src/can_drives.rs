@@ -532,9 +532,16 @@ pub fn parse_nodes(text: &str) -> anyhow::Result<Vec<NodeId>> {
         .collect()
 }
 
-/// `tdcim-plant-sim serve <scenario> --can <iface> --nodes 1,2`: runs until killed.
-pub fn serve(scenario: &Scenario, iface: &str, nodes: &[NodeId]) -> anyhow::Result<()> {
-    let config = CanDrivesConfig::new()?;
+/// `tdcim-plant-sim serve <scenario> --can <iface> --nodes 1,2`: runs until killed; a
+/// `watchdog_timeout_ns` of 0 disables the drive-side watchdog.
+pub fn serve(
+    scenario: &Scenario,
+    iface: &str,
+    nodes: &[NodeId],
+    watchdog_timeout_ns: u64,
+) -> anyhow::Result<()> {
+    let mut config = CanDrivesConfig::new()?;
+    config.watchdog_timeout_ns = watchdog_timeout_ns;
     let mut drives = CanDrives::new(scenario, nodes, config)?;
     let mut link = SocketLink::open(iface)?;
     let node_list: Vec<String> = nodes.iter().map(|node| node.to_string()).collect();
@@ -549,4 +556,22 @@ pub fn serve(scenario: &Scenario, iface: &str, nodes: &[NodeId]) -> anyhow::Resu
         DEFAULT_RATED_TORQUE_MNM
     );
     drives.run(&mut link, Duration::from_millis(1), &mut |_| false)
+}
+
+/// The `serve --can` entry point: loads the scenario, parses `--nodes`, runs [`serve`]
+/// with a drive-side watchdog of `watchdog_ms`.
+pub fn serve_cli(
+    scenario_path: &std::path::Path,
+    iface: &str,
+    nodes: &str,
+    watchdog_ms: u64,
+) -> anyhow::Result<()> {
+    let scenario = Scenario::load(scenario_path)?;
+    let nodes = parse_nodes(nodes)?;
+    serve(
+        &scenario,
+        iface,
+        &nodes,
+        watchdog_ms.saturating_mul(1_000_000),
+    )
 }

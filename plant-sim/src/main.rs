@@ -77,6 +77,12 @@ enum Command {
         /// Drive watchdog: torque off after this long without a command, ms.
         #[arg(long, default_value_t = 50)]
         watchdog_ms: u64,
+        /// Emulate CiA 402 drives on this SocketCAN interface (e.g. vcan0) instead of iceoryx2.
+        #[arg(long)]
+        can: Option<String>,
+        /// CANopen node ids of the emulated drives, one per joint (with --can).
+        #[arg(long, default_value = "1,2")]
+        nodes: String,
     },
 }
 
@@ -103,9 +109,18 @@ fn main() {
         } => run_tune(&scenario, controller, json),
         Command::Serve {
             scenario,
+            watchdog_ms,
+            can: Some(iface),
+            nodes,
+            ..
+        } => tdcim_plant_sim::can_drives::serve_cli(&scenario, &iface, &nodes, watchdog_ms),
+        Command::Serve {
+            scenario,
             lockstep,
             instance,
             watchdog_ms,
+            can: None,
+            ..
         } => serve::run(&serve::ServeOptions {
             scenario: &scenario,
             lockstep,
