@@ -26,6 +26,9 @@ use crate::ring::{
 use crate::supervisor::{CycleInput, Reason, Request, State, Supervisor, Transitions};
 use crate::sys;
 
+/// Real time: step between sensor polls while the frame has not arrived, ns.
+const SENSOR_POLL_STEP_NS: u64 = 20_000;
+
 /// Fixed settings of the loop.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LoopSettings {
@@ -298,8 +301,16 @@ impl RtLoop {
                 return false;
             }
             n_spins = n_spins.wrapping_add(1);
-            if lockstep && n_spins % 32 == 0 {
-                std::thread::yield_now();
+            if lockstep {
+                if n_spins % 32 == 0 {
+                    std::thread::yield_now();
+                } else {
+                    std::hint::spin_loop();
+                }
+            } else if now_ns + 2 * SENSOR_POLL_STEP_NS < deadline_ns {
+                // Sleep between polls rather than spin: at SCHED_FIFO a spinning RT thread
+                // would starve the very process that is about to answer (on few cores).
+                sys::sleep_until_ns(now_ns + SENSOR_POLL_STEP_NS);
             } else {
                 std::hint::spin_loop();
             }
@@ -517,7 +528,9 @@ impl RtLoop {
             self.stop_done = false;
         }
 
-        // Control step (only on a fresh, valid frame while torque is on).
+        // Control step (only on a fresh, valid frame while torque is on). A missed frame sends
+        // nothing: the drive holds the last torque (its watchdog outlasts the miss limit), and
+        // a repeated command would only push the plant's next sample later.
         let mut send = false;
         let state = self.supervisor.state();
         if state.torque_on() && fresh {
@@ -544,10 +557,6 @@ impl RtLoop {
                 self.on_transitions(&transitions, measurement_ns);
                 self.emit_transitions(&transitions);
             }
-            send = true;
-        } else if state.torque_on() && !lockstep {
-            // A missed frame in real time: repeat the last torque, which keeps the drive's
-            // watchdog fed; the plant answers with a new frame.
             send = true;
         } else if !state.torque_on() {
             self.last_measurement_ns = if fresh {

@@ -77,6 +77,9 @@ enum Command {
         /// Drive watchdog: torque off after this long without a command, ms.
         #[arg(long, default_value_t = 50)]
         watchdog_ms: u64,
+        /// Real time (iceoryx2): sample this long before the daemon's next cycle is due, us.
+        #[arg(long, default_value_t = 250)]
+        sample_lead_us: u64,
         /// Emulate CiA 402 drives on this SocketCAN interface (e.g. vcan0) instead of iceoryx2.
         #[arg(long)]
         can: Option<String>,
@@ -119,6 +122,7 @@ fn main() {
             lockstep,
             instance,
             watchdog_ms,
+            sample_lead_us,
             can: None,
             ..
         } => serve::run(&serve::ServeOptions {
@@ -126,6 +130,7 @@ fn main() {
             lockstep,
             instance: &instance,
             watchdog_ms,
+            sample_lead_us,
         }),
     };
     if let Err(error) = result {

@@ -5,8 +5,11 @@
 //!   torque, then the plant measures and publishes; the same call sequence as an offline run,
 //!   so the numbers are the same bit for bit.
 //! - Real time: on each command the plant first integrates the wall-clock time that elapsed
-//!   since the previous one with the previous torque held, measures, publishes, then holds the
-//!   new torque. Without commands it keeps integrating (every 10 ms) and publishing.
+//!   since the previous one with the previous torque held, then holds the new torque; one
+//!   period minus `--sample-lead-us` after the command it integrates up to that instant,
+//!   measures and publishes, so the daemon's next cycle finds a sample taken just before it
+//!   (as a drive latches its inputs on SYNC) instead of one a whole period old. Without
+//!   commands it keeps integrating (every 10 ms) and publishing.
 //! - Drive watchdog: no command for `--watchdog-ms` → torque zero, `PLANT_WATCHDOG_TRIPPED`
 //!   in `plant_status`, one line on stderr; the next command re-enables.
 //!
@@ -41,6 +44,8 @@ pub struct ServeOptions<'a> {
     pub instance: &'a str,
     /// Drive watchdog, ms.
     pub watchdog_ms: u64,
+    /// Real time: the sample is taken this long before the daemon's next cycle is due, µs.
+    pub sample_lead_us: u64,
 }
 
 /// How long without an answer before the newest frame is published again.
@@ -177,6 +182,8 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
     let mut last_signal_check = Instant::now();
     let mut n_commands: u64 = 0;
     let mut command = CommandFrame::zeroed();
+    let mut next_sample_at: Option<Instant> = None;
+    let sample_lead = Duration::from_micros(options.sample_lead_us);
 
     let measurement = rig.measure(period);
     frames.fill(&measurement, &held_tau_nm, lockstep_status);
@@ -247,22 +254,42 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
                     answered = true;
                 }
             } else {
+                // Hold the previous torque up to now, then the new one; the sample comes one
+                // period minus the lead after the command, just before the daemon's next
+                // cycle, like a drive latching its inputs on SYNC.
                 let elapsed = Nanos(now.duration_since(last_advance_at).as_nanos() as u64);
                 rig.apply(&held_tau_nm, elapsed);
                 last_advance_at = now;
-                let measurement = rig.measure(elapsed);
-                frames.frame.applied_command_seq = command.seq;
                 held_tau_nm = tau_nm;
                 torque_enabled = enabled;
-                let status = if torque_enabled {
-                    PLANT_TORQUE_ENABLED
+                let period_ns = if command.period_ns > 0 {
+                    command.period_ns
                 } else {
-                    0
+                    period.0
                 };
-                frames.fill(&measurement, &held_tau_nm, status);
-                let _ = publisher.send_copy(frames.frame);
-                last_publish_at = now;
+                next_sample_at = Some(
+                    now + Duration::from_nanos(
+                        period_ns.saturating_sub(sample_lead.as_nanos() as u64),
+                    ),
+                );
             }
+        } else if let Some(sample_at) = next_sample_at
+            && now >= sample_at
+        {
+            next_sample_at = None;
+            let elapsed = Nanos(now.duration_since(last_advance_at).as_nanos() as u64);
+            rig.apply(&held_tau_nm, elapsed);
+            last_advance_at = now;
+            let measurement = rig.measure(elapsed);
+            frames.frame.applied_command_seq = last_command_seq;
+            let status = if torque_enabled {
+                PLANT_TORQUE_ENABLED
+            } else {
+                0
+            };
+            frames.fill(&measurement, &held_tau_nm, status);
+            let _ = publisher.send_copy(frames.frame);
+            last_publish_at = now;
         } else {
             if !tripped && n_commands > 0 && now.duration_since(last_command_at) > watchdog {
                 tripped = true;
@@ -320,6 +347,10 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
             } else {
                 std::hint::spin_loop();
             }
+        } else if next_sample_at.is_some_and(|sample_at| {
+            sample_at.saturating_duration_since(now) < Duration::from_micros(100)
+        }) {
+            std::thread::yield_now();
         } else {
             std::thread::sleep(Duration::from_micros(20));
         }
