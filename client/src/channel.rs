@@ -1,0 +1,263 @@
+//! The daemon's command channel from the client side: opens `CONTROL_SERVICE`
+//! (request-response `ClientRequest` → `ClientResponse`), sends one request at a time and waits
+//! for its answer with a timeout; chunked trajectory upload. Failures map to the exit codes
+//! (rejected → 2, unreachable → 3).
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::client::Client;
+use iceoryx2::prelude::*;
+use tdcim_shm_types::*;
+
+use crate::exit::{Failure, fail_rejected, fail_unreachable};
+use crate::trajfile::TrajFile;
+
+/// A connection to tdcimd's command channel.
+pub struct Daemon {
+    // The node must outlive its ports.
+    client: Client<ipc::Service, ClientRequest, (), ClientResponse, ()>,
+    _node: Node<ipc::Service>,
+    next_request_id: u32,
+    timeout: Duration,
+    instance: String,
+}
+
+/// The name `tdcim` shows in a rejection, for a `REJECT_*` code.
+pub fn reject_name(code: u32) -> &'static str {
+    match code {
+        REJECT_NONE => "none",
+        REJECT_BAD_REQUEST => "bad-request",
+        REJECT_INVALID_STATE => "invalid-state",
+        REJECT_INVALID_ARGUMENT => "invalid-argument",
+        REJECT_UPLOAD_SEQUENCE => "upload-sequence",
+        REJECT_CAPACITY => "capacity",
+        REJECT_INVALID_TRAJECTORY => "invalid-trajectory",
+        REJECT_BUSY => "busy",
+        REJECT_INTERNAL => "internal",
+        _ => "unknown",
+    }
+}
+
+/// Creates an iceoryx2 node for the client; `handle_signals` lets `node.wait` report Ctrl-C
+/// and SIGTERM instead of the process dying.
+pub fn client_node(name: &str, handle_signals: bool) -> anyhow::Result<Node<ipc::Service>> {
+    set_log_level(LogLevel::Error);
+    let mode = if handle_signals {
+        SignalHandlingMode::HandleTerminationRequests
+    } else {
+        SignalHandlingMode::Disabled
+    };
+    NodeBuilder::new()
+        .name(
+            &name
+                .try_into()
+                .map_err(|error| anyhow::anyhow!("node name {name}: {error:?}"))?,
+        )
+        .signal_handling_mode(mode)
+        .create::<ipc::Service>()
+        .map_err(|error| anyhow::anyhow!("cannot create an iceoryx2 node: {error:?}"))
+}
+
+/// The iceoryx2 service name of `base` under `instance`.
+pub fn iox_service_name(instance: &str, base: &str) -> anyhow::Result<ServiceName> {
+    let name = service_name(instance, base)
+        .map_err(|error| Failure::rejected(format!("instance name `{instance}`: {error}")))?;
+    name.as_str()
+        .try_into()
+        .map_err(|error| anyhow::anyhow!("service name {name}: {error:?}"))
+}
+
+impl Daemon {
+    /// Opens the command channel of the daemon instance `instance` (empty: the default one).
+    pub fn connect(instance: &str, timeout: Duration) -> anyhow::Result<Daemon> {
+        let node = client_node("tdcim-client", false)?;
+        let name = iox_service_name(instance, CONTROL_SERVICE)?;
+        let service = node
+            .service_builder(&name)
+            .request_response::<ClientRequest, ClientResponse>()
+            .open()
+            .map_err(|error| {
+                fail_unreachable(format!(
+                    "no tdcimd serves `{name}` ({error:?}); start it (`tdcimd --config ...`, or \
+                     `systemctl start tdcimd`), or pass the right --instance"
+                ))
+            })?;
+        let client = service.client_builder().create().map_err(|error| {
+            fail_unreachable(format!(
+                "cannot attach to `{name}` ({error:?}); too many clients connected? retry"
+            ))
+        })?;
+        Ok(Daemon {
+            client,
+            _node: node,
+            next_request_id: std::process::id().wrapping_mul(1000),
+            timeout,
+            instance: instance.to_string(),
+        })
+    }
+
+    /// Sends `request` (its `request_id` is set here) and waits for the answer.
+    pub fn call(&mut self, mut request: ClientRequest) -> anyhow::Result<ClientResponse> {
+        self.next_request_id = self.next_request_id.wrapping_add(1);
+        request.request_id = self.next_request_id;
+        let kind_name = RequestKind::from_u32(request.kind).map_or("?", RequestKind::name);
+        let pending = self.client.send_copy(request).map_err(|error| {
+            fail_unreachable(format!("cannot send {kind_name} to tdcimd: {error:?}"))
+        })?;
+        let deadline = Instant::now() + self.timeout;
+        loop {
+            match pending.receive() {
+                Ok(Some(response)) => {
+                    let response = *response.payload();
+                    response.validate().map_err(|error| {
+                        anyhow::anyhow!("the daemon's answer is malformed: {error}")
+                    })?;
+                    if response.request_id != request.request_id {
+                        continue;
+                    }
+                    return Ok(response);
+                }
+                Ok(None) => {}
+                Err(error) => {
+                    return Err(fail_unreachable(format!(
+                        "lost the answer to {kind_name}: {error:?}"
+                    )));
+                }
+            }
+            if Instant::now() >= deadline {
+                let instance = if self.instance.is_empty() {
+                    "the default instance".to_string()
+                } else {
+                    format!("instance `{}`", self.instance)
+                };
+                return Err(fail_unreachable(format!(
+                    "tdcimd ({instance}) did not answer {kind_name} within {:.1} s; is it \
+                     running? (`systemctl status tdcimd`, or start it)",
+                    self.timeout.as_secs_f64()
+                )));
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+
+    /// Like [`Self::call`], but a rejection becomes an exit-code-2 error naming the reason.
+    pub fn call_accepted(&mut self, request: ClientRequest) -> anyhow::Result<ClientResponse> {
+        let response = self.call(request)?;
+        if response.is_accepted() {
+            Ok(response)
+        } else {
+            let kind_name = RequestKind::from_u32(request.kind).map_or("?", RequestKind::name);
+            Err(fail_rejected(format!(
+                "{kind_name} rejected ({}): {}",
+                reject_name(response.reject_code),
+                response.message()
+            )))
+        }
+    }
+
+    /// Uploads `file` atomically as trajectory `trajectory_id`: begin, chunks of
+    /// [`MAX_POINTS_PER_CHUNK`] points, commit. Returns the commit's answer.
+    pub fn upload(
+        &mut self,
+        file: &TrajFile,
+        trajectory_id: u32,
+    ) -> anyhow::Result<ClientResponse> {
+        let n_joints = file.n_joints() as u16;
+        let total_points = u32::try_from(file.points.len())
+            .map_err(|_| fail_rejected("the trajectory has too many points"))?;
+        let mut begin = ClientRequest::new(RequestKind::UploadBegin, 0, n_joints);
+        begin.trajectory_id = trajectory_id;
+        begin.total_points = total_points;
+        self.call_accepted(begin)?;
+        for (chunk_index, chunk) in file.points.chunks(MAX_POINTS_PER_CHUNK).enumerate() {
+            let mut request = ClientRequest::new(RequestKind::UploadChunk, 0, n_joints);
+            request.trajectory_id = trajectory_id;
+            request.chunk_index = chunk_index as u32;
+            request.n_points = chunk.len() as u32;
+            for (slot, point) in request.points.iter_mut().zip(chunk) {
+                *slot = to_traj_point(point);
+            }
+            self.call_accepted(request)?;
+        }
+        let mut commit = ClientRequest::new(RequestKind::UploadCommit, 0, n_joints);
+        commit.trajectory_id = trajectory_id;
+        commit.total_points = total_points;
+        self.call_accepted(commit)
+    }
+
+    /// A request of `kind` without payload.
+    pub fn simple(&mut self, kind: RequestKind) -> anyhow::Result<ClientResponse> {
+        self.call_accepted(ClientRequest::new(kind, 0, 0))
+    }
+
+    /// The daemon's status.
+    pub fn status(&mut self) -> anyhow::Result<StatusReport> {
+        Ok(self.simple(RequestKind::Status)?.status)
+    }
+}
+
+/// A file point as a wire point.
+pub fn to_traj_point(point: &crate::trajfile::FilePoint) -> TrajPoint {
+    let mut wire = TrajPoint::zeroed();
+    wire.t_s = point.t;
+    for (slot, value) in wire.q_rad.iter_mut().zip(&point.q) {
+        *slot = *value;
+    }
+    if let Some(qd) = &point.qd {
+        for (slot, value) in wire.qd_rad_s.iter_mut().zip(qd) {
+            *slot = *value;
+        }
+        wire.flags |= POINT_FLAG_HAS_VELOCITY;
+    }
+    wire
+}
+
+/// A JSON view of a status report.
+pub fn status_json(status: &StatusReport) -> serde_json::Value {
+    serde_json::json!({
+        "state": state_name(status.state),
+        "fault": fault_name(status.fault_code),
+        "fault_code": status.fault_code,
+        "cycle": status.cycle,
+        "overruns": status.overrun_count,
+        "sensor_misses": status.sensor_misses,
+        "telemetry_drops": status.telemetry_drops,
+        "trajectory_id": status.trajectory_id,
+        "trajectory_points": status.trajectory_points,
+        "holding": status.flags & TELEMETRY_FLAG_HOLDING != 0,
+        "lockstep": status.flags & TELEMETRY_FLAG_LOCKSTEP != 0,
+        "streaming": status.flags & TELEMETRY_FLAG_STREAMING != 0,
+        "recorder_path": status.recorder_path(),
+    })
+}
+
+/// A human view of a status report, one line.
+pub fn status_text(status: &StatusReport) -> String {
+    let mut flags = Vec::new();
+    if status.flags & TELEMETRY_FLAG_HOLDING != 0 {
+        flags.push("holding");
+    }
+    if status.flags & TELEMETRY_FLAG_LOCKSTEP != 0 {
+        flags.push("lockstep");
+    }
+    if status.flags & TELEMETRY_FLAG_STREAMING != 0 {
+        flags.push("streaming");
+    }
+    format!(
+        "state {} (fault {}), cycle {}, overruns {}, sensor misses {}, telemetry drops {}, \
+         trajectory {} ({} points){}",
+        state_name(status.state),
+        fault_name(status.fault_code),
+        status.cycle,
+        status.overrun_count,
+        status.sensor_misses,
+        status.telemetry_drops,
+        status.trajectory_id,
+        status.trajectory_points,
+        if flags.is_empty() {
+            String::new()
+        } else {
+            format!(", {}", flags.join(", "))
+        }
+    )
+}

@@ -1,0 +1,66 @@
+//! Exit codes and the error type that carries them: 0 success, 1 other failure, 2 rejected
+//! input (by the client's own checks or by the daemon), 3 daemon unreachable.
+
+use std::fmt;
+
+/// Exit code: success.
+pub const EXIT_OK: i32 = 0;
+/// Exit code: any other failure (I/O, internal).
+pub const EXIT_FAILURE: i32 = 1;
+/// Exit code: the input was rejected (bad file, bad arguments, daemon said no).
+pub const EXIT_REJECTED: i32 = 2;
+/// Exit code: the daemon could not be reached.
+pub const EXIT_UNREACHABLE: i32 = 3;
+
+/// An error with a specific exit code.
+#[derive(Debug)]
+pub struct Failure {
+    /// Exit code.
+    pub code: i32,
+    /// What happened and what to do next.
+    pub message: String,
+}
+
+impl Failure {
+    /// Exit code 2.
+    pub fn rejected(message: impl Into<String>) -> Failure {
+        Failure {
+            code: EXIT_REJECTED,
+            message: message.into(),
+        }
+    }
+
+    /// Exit code 3.
+    pub fn unreachable(message: impl Into<String>) -> Failure {
+        Failure {
+            code: EXIT_UNREACHABLE,
+            message: message.into(),
+        }
+    }
+}
+
+impl fmt::Display for Failure {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for Failure {}
+
+/// An exit-code-2 error.
+pub fn fail_rejected(message: impl Into<String>) -> anyhow::Error {
+    Failure::rejected(message).into()
+}
+
+/// An exit-code-3 error.
+pub fn fail_unreachable(message: impl Into<String>) -> anyhow::Error {
+    Failure::unreachable(message).into()
+}
+
+/// The exit code for an error: its [`Failure`] code anywhere in the chain, else 1.
+pub fn exit_code_of(error: &anyhow::Error) -> i32 {
+    error
+        .chain()
+        .find_map(|cause| cause.downcast_ref::<Failure>().map(|failure| failure.code))
+        .unwrap_or(EXIT_FAILURE)
+}

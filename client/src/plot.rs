@@ -1,0 +1,468 @@
+//! `plot`: the paper's figures from run CSVs (ours or `tdcim-plant-sim offline --out`):
+//! tracking error per joint vs time, torque vs time, and for a 2-joint SCARA the XY path
+//! (forward kinematics) and the Cartesian tracking error. Several runs overlay for comparison.
+
+use std::collections::HashMap;
+use std::ops::Range;
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use tdcim_control::trajectory::PlanarArm2;
+
+use crate::exit::fail_rejected;
+
+/// One run read from a CSV file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Run {
+    /// Legend label.
+    pub label: String,
+    /// Joint names found in the header (`e_rad_<name>` columns).
+    pub joints: Vec<String>,
+    /// Time (s).
+    pub t_s: Vec<f64>,
+    /// Per joint: measured position (rad).
+    pub q_rad: Vec<Vec<f64>>,
+    /// Per joint: desired position (rad).
+    pub q_des_rad: Vec<Vec<f64>>,
+    /// Per joint: tracking error (rad).
+    pub e_rad: Vec<Vec<f64>>,
+    /// Per joint: torque (Nm).
+    pub tau_nm: Vec<Vec<f64>>,
+}
+
+impl Run {
+    /// Reads a run CSV (header `t_s,...`, per joint `q_rad_<j>`, `q_des_rad_<j>`, `e_rad_<j>`,
+    /// `tau_nm_<j>`).
+    pub fn read(path: &Path, label: &str) -> anyhow::Result<Run> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        Run::parse(&text, label)
+            .map_err(|error| fail_rejected(format!("{}: {error}", path.display())))
+    }
+
+    /// Parses CSV text.
+    pub fn parse(text: &str, label: &str) -> Result<Run, String> {
+        let mut lines = text.lines().enumerate();
+        let Some((_, header)) = lines.next() else {
+            return Err("empty file".into());
+        };
+        let columns: HashMap<&str, usize> = header
+            .split(',')
+            .enumerate()
+            .map(|(idx, name)| (name.trim(), idx))
+            .collect();
+        let t_column = *columns
+            .get("t_s")
+            .ok_or("no `t_s` column: is this a run CSV (record --out run.csv, or plant-sim offline --out)?")?;
+        let joints: Vec<String> = header
+            .split(',')
+            .filter_map(|name| name.trim().strip_prefix("e_rad_").map(str::to_string))
+            .collect();
+        if joints.is_empty() {
+            return Err("no `e_rad_<joint>` columns".into());
+        }
+        let column_of = |prefix: &str, joint: &str| -> Result<usize, String> {
+            columns
+                .get(format!("{prefix}_{joint}").as_str())
+                .copied()
+                .ok_or(format!("no `{prefix}_{joint}` column"))
+        };
+        let mut picks = Vec::new();
+        for joint in &joints {
+            picks.push([
+                column_of("q_rad", joint)?,
+                column_of("q_des_rad", joint)?,
+                column_of("e_rad", joint)?,
+                column_of("tau_nm", joint)?,
+            ]);
+        }
+        let n_joints = joints.len();
+        let mut run = Run {
+            label: label.to_string(),
+            joints,
+            t_s: Vec::new(),
+            q_rad: vec![Vec::new(); n_joints],
+            q_des_rad: vec![Vec::new(); n_joints],
+            e_rad: vec![Vec::new(); n_joints],
+            tau_nm: vec![Vec::new(); n_joints],
+        };
+        for (line_idx, line) in lines {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let fields: Vec<&str> = line.split(',').collect();
+            let value = |column: usize| -> Result<f64, String> {
+                fields
+                    .get(column)
+                    .and_then(|field| field.trim().parse::<f64>().ok())
+                    .ok_or(format!(
+                        "line {}: column {} is not a number",
+                        line_idx + 1,
+                        column + 1
+                    ))
+            };
+            run.t_s.push(value(t_column)?);
+            for (joint, pick) in picks.iter().enumerate() {
+                run.q_rad[joint].push(value(pick[0])?);
+                run.q_des_rad[joint].push(value(pick[1])?);
+                run.e_rad[joint].push(value(pick[2])?);
+                run.tau_nm[joint].push(value(pick[3])?);
+            }
+        }
+        if run.t_s.is_empty() {
+            return Err("no rows after the header".into());
+        }
+        Ok(run)
+    }
+
+    /// Largest `|e|` per joint (deg).
+    pub fn max_abs_error_deg(&self) -> Vec<f64> {
+        self.e_rad
+            .iter()
+            .map(|values| {
+                values
+                    .iter()
+                    .fold(0.0f64, |max, e| max.max(e.abs()))
+                    .to_degrees()
+            })
+            .collect()
+    }
+}
+
+/// Options of the figure.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlotOptions {
+    /// Figure title.
+    pub title: String,
+    /// Link lengths for the XY path (m).
+    pub links_m: [f64; 2],
+    /// Whether to draw the XY panels (2-joint runs only).
+    pub xy: bool,
+    /// Size in pixels.
+    pub size_px: (u32, u32),
+}
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+fn plot_error<E: std::error::Error + Send + Sync + 'static>(
+    error: DrawingAreaErrorKind<E>,
+) -> anyhow::Error {
+    anyhow::anyhow!("drawing failed: {error}")
+}
+
+fn padded(values: impl Iterator<Item = f64>) -> Range<f64> {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for value in values.filter(|value| value.is_finite()) {
+        lo = lo.min(value);
+        hi = hi.max(value);
+    }
+    if !lo.is_finite() {
+        return -1.0..1.0;
+    }
+    let span = (hi - lo).max(1e-12 * (1.0 + lo.abs()));
+    (lo - 0.06 * span)..(hi + 0.06 * span)
+}
+
+/// Writes the figure for `runs` to `out` (PNG).
+pub fn plot(runs: &[Run], options: &PlotOptions, out: &Path) -> anyhow::Result<()> {
+    if runs.is_empty() {
+        bail!("nothing to plot");
+    }
+    let n_joints = runs[0].joints.len();
+    let xy = options.xy && n_joints == 2 && runs.iter().all(|run| run.joints.len() == 2);
+    let root = BitMapBackend::new(out, options.size_px).into_drawing_area();
+    root.fill(&WHITE).map_err(plot_error)?;
+    let root = root
+        .titled(&options.title, ("sans-serif", 30))
+        .map_err(plot_error)?;
+    let (left, right) = if xy {
+        let (left, right) = root.split_horizontally((options.size_px.0 as f64 * 0.58) as u32);
+        (left, Some(right))
+    } else {
+        (root.clone(), None)
+    };
+    let halves = left.split_evenly((2, 1));
+    draw_time_series(
+        &halves[0],
+        runs,
+        "Tracking error per joint",
+        "tracking error e (deg)",
+        |run, joint| run.e_rad[joint].iter().map(|e| e.to_degrees()).collect(),
+    )?;
+    draw_time_series(
+        &halves[1],
+        runs,
+        "Joint torque",
+        "torque tau (Nm)",
+        |run, joint| run.tau_nm[joint].clone(),
+    )?;
+    if let Some(right) = right {
+        let arm = PlanarArm2 {
+            link1_m: options.links_m[0],
+            link2_m: options.links_m[1],
+        };
+        let halves = right.split_evenly((2, 1));
+        draw_xy(&halves[0], runs, &arm)?;
+        draw_cartesian_error(&halves[1], runs, &arm)?;
+    }
+    root.present()
+        .map_err(plot_error)
+        .with_context(|| format!("cannot write {}", out.display()))?;
+    Ok(())
+}
+
+fn series_label(runs: &[Run], run: &Run, joint: usize) -> String {
+    if runs.len() == 1 {
+        run.joints[joint].clone()
+    } else {
+        format!("{} {}", run.label, run.joints[joint])
+    }
+}
+
+fn draw_time_series(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    runs: &[Run],
+    caption: &str,
+    y_desc: &str,
+    values_of: impl Fn(&Run, usize) -> Vec<f64>,
+) -> anyhow::Result<()> {
+    let mut all: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    for run in runs {
+        for joint in 0..run.joints.len() {
+            let values = values_of(run, joint);
+            let points = run.t_s.iter().copied().zip(values).collect();
+            all.push((series_label(runs, run, joint), points));
+        }
+    }
+    let x_range = padded(
+        all.iter()
+            .flat_map(|(_, points)| points.iter().map(|p| p.0)),
+    );
+    let x_range = x_range.start.max(0.0).min(x_range.end)..x_range.end;
+    let y_range = padded(
+        all.iter()
+            .flat_map(|(_, points)| points.iter().map(|p| p.1)),
+    );
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(85)
+        .build_cartesian_2d(x_range, y_range)
+        .map_err(plot_error)?;
+    chart
+        .configure_mesh()
+        .x_desc("time t (s)")
+        .y_desc(y_desc)
+        .label_style(("sans-serif", 15))
+        .axis_desc_style(("sans-serif", 17))
+        .y_label_formatter(&|value| format_tick(*value))
+        .draw()
+        .map_err(plot_error)?;
+    for (idx, (label, points)) in all.into_iter().enumerate() {
+        let color = PALETTE[idx % PALETTE.len()];
+        chart
+            .draw_series(LineSeries::new(points, color.stroke_width(2)))
+            .map_err(plot_error)?
+            .label(label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(3))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(plot_error)?;
+    Ok(())
+}
+
+fn format_tick(value: f64) -> String {
+    // Axis steps are never this fine; such a value is a rounding residue of 0.
+    if value.abs() < 1e-12 {
+        "0".into()
+    } else if value.abs() < 1e-2 || value.abs() >= 1e4 {
+        format!("{value:.1e}")
+    } else {
+        format!("{value:.3}")
+            .trim_end_matches('0')
+            .trim_end_matches('.')
+            .to_string()
+    }
+}
+
+fn tip_mm(arm: &PlanarArm2, q0: f64, q1: f64) -> (f64, f64) {
+    let tip = arm.forward([q0, q1]);
+    (tip[0] * 1e3, tip[1] * 1e3)
+}
+
+fn draw_xy(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    runs: &[Run],
+    arm: &PlanarArm2,
+) -> anyhow::Result<()> {
+    let desired: Vec<(f64, f64)> = (0..runs[0].t_s.len())
+        .map(|i| tip_mm(arm, runs[0].q_des_rad[0][i], runs[0].q_des_rad[1][i]))
+        .collect();
+    let actual: Vec<Vec<(f64, f64)>> = runs
+        .iter()
+        .map(|run| {
+            (0..run.t_s.len())
+                .map(|i| tip_mm(arm, run.q_rad[0][i], run.q_rad[1][i]))
+                .collect()
+        })
+        .collect();
+    let x_range = padded(desired.iter().chain(actual.iter().flatten()).map(|p| p.0));
+    let y_range = padded(desired.iter().chain(actual.iter().flatten()).map(|p| p.1));
+    // Equal scales on both axes, so a circle looks round.
+    let (width_px, height_px) = area.dim_in_pixel();
+    let plot_w = (width_px as f64 - 100.0).max(10.0);
+    let plot_h = (height_px as f64 - 100.0).max(10.0);
+    let mm_per_px =
+        ((x_range.end - x_range.start) / plot_w).max((y_range.end - y_range.start) / plot_h);
+    let centre = (
+        0.5 * (x_range.start + x_range.end),
+        0.5 * (y_range.start + y_range.end),
+    );
+    let x_range = (centre.0 - 0.5 * mm_per_px * plot_w)..(centre.0 + 0.5 * mm_per_px * plot_w);
+    let y_range = (centre.1 - 0.5 * mm_per_px * plot_h)..(centre.1 + 0.5 * mm_per_px * plot_h);
+    let mut chart = ChartBuilder::on(area)
+        .caption("Tool path (forward kinematics)", ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x_range, y_range)
+        .map_err(plot_error)?;
+    chart
+        .configure_mesh()
+        .x_desc("x (mm)")
+        .y_desc("y (mm)")
+        .label_style(("sans-serif", 15))
+        .axis_desc_style(("sans-serif", 17))
+        .draw()
+        .map_err(plot_error)?;
+    let gray = RGBColor(120, 120, 120);
+    chart
+        .draw_series(LineSeries::new(desired, gray.stroke_width(5)))
+        .map_err(plot_error)?
+        .label("desired")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], gray.stroke_width(5)));
+    for (idx, (run, points)) in runs.iter().zip(actual).enumerate() {
+        let color = PALETTE[(idx * 2) % PALETTE.len()];
+        let label = if runs.len() == 1 {
+            "measured".to_string()
+        } else {
+            format!("{} measured", run.label)
+        };
+        chart
+            .draw_series(LineSeries::new(points, color.stroke_width(2)))
+            .map_err(plot_error)?
+            .label(label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(3))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(plot_error)?;
+    Ok(())
+}
+
+fn draw_cartesian_error(
+    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    runs: &[Run],
+    arm: &PlanarArm2,
+) -> anyhow::Result<()> {
+    let series: Vec<(String, Vec<(f64, f64)>)> = runs
+        .iter()
+        .map(|run| {
+            let points = (0..run.t_s.len())
+                .map(|i| {
+                    let desired = tip_mm(arm, run.q_des_rad[0][i], run.q_des_rad[1][i]);
+                    let actual = tip_mm(arm, run.q_rad[0][i], run.q_rad[1][i]);
+                    let error_um = (desired.0 - actual.0).hypot(desired.1 - actual.1) * 1e3;
+                    (run.t_s[i], error_um)
+                })
+                .collect();
+            (run.label.clone(), points)
+        })
+        .collect();
+    let x_range = padded(series.iter().flat_map(|(_, p)| p.iter().map(|p| p.0)));
+    let x_range = x_range.start.max(0.0).min(x_range.end)..x_range.end;
+    let y_max = padded(series.iter().flat_map(|(_, p)| p.iter().map(|p| p.1))).end;
+    let mut chart = ChartBuilder::on(area)
+        .caption("Cartesian tracking error", ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x_range, 0.0..y_max.max(1e-9))
+        .map_err(plot_error)?;
+    chart
+        .configure_mesh()
+        .x_desc("time t (s)")
+        .y_desc("|x_des - x| (um)")
+        .label_style(("sans-serif", 15))
+        .axis_desc_style(("sans-serif", 17))
+        .y_label_formatter(&|value| format_tick(*value))
+        .draw()
+        .map_err(plot_error)?;
+    for (idx, (label, points)) in series.into_iter().enumerate() {
+        let color = PALETTE[(idx * 2) % PALETTE.len()];
+        chart
+            .draw_series(LineSeries::new(points, color.stroke_width(2)))
+            .map_err(plot_error)?
+            .label(label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], color.stroke_width(3))
+            });
+    }
+    if runs.len() > 1 {
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .draw()
+            .map_err(plot_error)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_the_offline_columns() {
+        let text = "t_s,q_rad_a,qd_rad_s_a,q_des_rad_a,e_rad_a,tau_nm_a,hhat_nm_a,eps_rad_s2_a\n\
+                    0,0.1,0,0.1,0,0,0,0\n0.001,0.1,0,0.1015,0.0015,2.5,0,0\n";
+        let run = Run::parse(text, "x").expect("valid");
+        assert_eq!(run.joints, ["a"]);
+        assert_eq!(run.tau_nm[0], [0.0, 2.5]);
+        assert!((run.max_abs_error_deg()[0] - 0.0015f64.to_degrees()).abs() < 1e-15);
+        assert_eq!(
+            Run::parse("t_s,e_rad_a\n0,0\n", "x"),
+            Err("no `q_rad_a` column".to_string())
+        );
+    }
+}
