@@ -416,7 +416,7 @@ impl DaemonConfig {
                     ),
                 );
             }
-            if !(joint.velocity_limit_rad_s > 0.0) {
+            if joint.velocity_limit_rad_s.is_nan() || joint.velocity_limit_rad_s <= 0.0 {
                 return fail(
                     &key("velocity_limit_rad_s"),
                     format!(
@@ -506,7 +506,9 @@ impl DaemonConfig {
                 ),
             );
         }
-        if !(self.trajectory.start_tolerance_rad > 0.0) {
+        if self.trajectory.start_tolerance_rad.is_nan()
+            || self.trajectory.start_tolerance_rad <= 0.0
+        {
             return fail(
                 "trajectory.start_tolerance_rad",
                 format!(
@@ -550,6 +552,7 @@ impl DaemonConfig {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -73,7 +73,10 @@ pub enum Event {
     },
 }
 
-/// A command from the gateway (or the supervisor) to the RT thread.
+/// A command from the gateway (or the supervisor) to the RT thread. `SetParams` is large
+/// (a whole `ControllerConfig`), deliberately: it travels by value through a preallocated
+/// ring, so no box (and no allocation) is involved.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum RtCommand {
     /// A state-machine request.
@@ -82,7 +85,9 @@ pub enum RtCommand {
     SetParams(ControllerConfig),
 }
 
-/// A reference the RT thread can follow; lives in a preallocated, boxed slot.
+/// A reference the RT thread can follow; lives in a preallocated, boxed slot (so the size
+/// difference of the variants costs nothing per cycle).
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 pub enum Reference {
     /// Nothing loaded.

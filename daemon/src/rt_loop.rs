@@ -139,6 +139,7 @@ pub enum RtLoopError {
 impl RtLoop {
     /// Builds the loop; `initial` is a prepared reference (`--trajectory`) and `autostart`
     /// starts it on the first valid sensor frame.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         settings: LoopSettings,
         controller_config: ControllerConfig,
@@ -302,7 +303,7 @@ impl RtLoop {
             }
             n_spins = n_spins.wrapping_add(1);
             if lockstep {
-                if n_spins % 32 == 0 {
+                if n_spins.is_multiple_of(32) {
                     std::thread::yield_now();
                 } else {
                     std::hint::spin_loop();
@@ -623,8 +624,9 @@ impl RtLoop {
         );
 
         let state = self.supervisor.state();
-        if shutdown && matches!(state, State::Ready | State::Init | State::Fault)
-            || (shutdown && self.consecutive_misses >= 2)
+        if shutdown
+            && (matches!(state, State::Ready | State::Init | State::Fault)
+                || self.consecutive_misses >= 2)
         {
             // Controlled stop done (or the plant is gone): torque off and end.
             self.command.mode = MODE_DISABLED;

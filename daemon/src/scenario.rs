@@ -150,6 +150,7 @@ impl ScenarioTrajectory {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -164,7 +164,7 @@ pub fn thread_page_faults() -> (u64, u64) {
     (usage.ru_minflt as u64, usage.ru_majflt as u64)
 }
 
-/// The soft and hard value of an rlimit (`RLIM_INFINITY` as `u64::MAX`).
+/// The soft and hard value of an rlimit (`RLIM_INFINITY` is `u64::MAX`).
 pub fn rlimit(resource: libc::__rlimit_resource_t) -> (u64, u64) {
     let mut limit = libc::rlimit {
         rlim_cur: 0,
@@ -175,11 +175,11 @@ pub fn rlimit(resource: libc::__rlimit_resource_t) -> (u64, u64) {
     if rc != 0 {
         return (0, 0);
     }
-    (limit.rlim_cur as u64, limit.rlim_max as u64)
+    (limit.rlim_cur, limit.rlim_max)
 }
 
 fn limit_text(value: u64) -> String {
-    if value == libc::RLIM_INFINITY as u64 {
+    if value == libc::RLIM_INFINITY {
         "unlimited".to_string()
     } else {
         value.to_string()
@@ -187,6 +187,7 @@ fn limit_text(value: u64) -> String {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

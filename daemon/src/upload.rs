@@ -224,7 +224,7 @@ impl Upload {
         if let Some(first) = self.staging.first() {
             for joint_idx in 0..n_joints {
                 let distance = (first.q_rad[joint_idx] - measured_q_rad[joint_idx]).abs();
-                if !(distance <= limits.start_tolerance_rad) {
+                if distance.is_nan() || distance > limits.start_tolerance_rad {
                     return Err((
                         REJECT_INVALID_TRAJECTORY,
                         format!(

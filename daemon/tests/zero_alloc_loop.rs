@@ -2,6 +2,8 @@
 //! minor page faults over 10 000 cycles: one process, the loop in this thread (lockstep), a
 //! plant stub answering every command from a second thread. Only the loop's thread is counted.
 
+#![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
+
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::Arc;

@@ -3,6 +3,8 @@
 //! lifecycle (SIGTERM exits 0; SIGKILLed daemon → the plant's drive watchdog removes torque).
 //! Each test uses its own instance name, so they run in parallel.
 
+#![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
+
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
