@@ -374,6 +374,7 @@ pub fn run(args: &DemoArgs, json: bool, timeout: Duration) -> anyhow::Result<()>
                     &joints,
                     RecordStop {
                         duration: None,
+                        cycles: None,
                         until_idle: true,
                         tail_cycles: 200,
                         silence_timeout: Duration::from_secs(5),

@@ -17,6 +17,8 @@ use crate::telemetry::{GapCounter, NsStats, TelemetrySource, open_sink};
 pub struct RecordStop {
     /// Span of daemon time to record (frame deadlines), if any.
     pub duration: Option<Duration>,
+    /// Number of cycles (frames) to record, if any.
+    pub cycles: Option<u64>,
     /// End once the daemon went from running back to ready/fault (a finished motion), then
     /// `tail_cycles` more cycles.
     pub until_idle: bool,
@@ -53,7 +55,7 @@ pub struct RecordSummary {
     pub invalid_frames: u64,
     /// Largest |e| per joint over frames in state running (rad).
     pub max_abs_error_rad: Vec<f64>,
-    /// Why it ended: "duration", "idle", "signal", "silence".
+    /// Why it ended: "duration", "cycles", "idle", "signal", "silence".
     pub ended_by: String,
 }
 
@@ -108,6 +110,10 @@ pub fn record(
                     done = Some("idle");
                 }
             }
+            if stop.cycles.is_some_and(|cycles| gaps.n_frames >= cycles) {
+                done = Some("cycles");
+                return Ok(());
+            }
             let missing = gaps.see(frame.cycle);
             if missing > 0 {
                 eprintln!(
@@ -138,7 +144,13 @@ pub fn record(
         if stop.until_idle && !seen_running && started.elapsed() > stop.start_timeout {
             break 'outer "silence";
         }
-        if node.wait(Duration::from_millis(1)).is_err() {
+        // Sleep only when the buffer was empty: a lockstep daemon runs far faster than 1 kHz.
+        let pause = if n > 0 {
+            Duration::ZERO
+        } else {
+            Duration::from_micros(500)
+        };
+        if node.wait(pause).is_err() {
             break 'outer "signal";
         }
     };

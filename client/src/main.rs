@@ -253,6 +253,9 @@ struct RecordArgs {
     /// Daemon time to record (frame deadlines), e.g. 10s, 500ms; default until Ctrl-C.
     #[arg(long, value_parser = parse_duration)]
     duration: Option<Duration>,
+    /// Number of cycles to record (e.g. 10000 for 10 s at 1 kHz).
+    #[arg(long)]
+    cycles: Option<u64>,
     /// Stop once a motion has run and the daemon is back to ready (plus --tail cycles).
     #[arg(long)]
     until_idle: bool,
@@ -412,6 +415,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 &names,
                 live::RecordStop {
                     duration: args.duration,
+                    cycles: args.cycles,
                     until_idle: args.until_idle,
                     tail_cycles: args.tail,
                     silence_timeout: args.silence_timeout,

@@ -1,0 +1,487 @@
+//! The `tdcim-client` binary end to end: local rejections with exact messages and exit code 2,
+//! parse errors with line numbers, exit code 3 without a daemon, chunked upload against an
+//! in-test command server, `record` to MCAP read back with the mcap crate (every cycle, gaps
+//! reported), `plot` writing a PNG, and — with the real `tdcimd` and plant simulator — a 10 s
+//! recording at 1 kHz that holds exactly the cycles run.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+use tdcim_shm_types::*;
+use tdcim_tests::{ChildGuard, TempDir, bin_dir, workspace_root};
+
+fn client() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_tdcim-client"))
+}
+
+fn run(args: &[&str]) -> Output {
+    client().args(args).output().expect("run tdcim-client")
+}
+
+fn stderr(output: &Output) -> String {
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("write file");
+    path.display().to_string()
+}
+
+fn unique_instance(test: &str) -> String {
+    format!("clt{}-{test}", std::process::id())
+}
+
+#[test]
+fn local_reject_matrix_exits_2_with_the_precise_message() {
+    let dir = TempDir::new("client-reject");
+    let cases = [
+        (
+            "t,shoulder,elbow\n0,0,0\n0.5,0.1,0.1\n0.5,0.2,0.2\n",
+            &[][..],
+            "traj.csv (line 4): point 2: time 0.5 s is not after the previous point's 0.5 s \
+             (time must increase strictly); fix the file and retry",
+        ),
+        (
+            // Rest to rest 0 -> 1 rad in 1 s: the at-rest cubic peaks at 1.5 rad/s mid-way.
+            "t,shoulder,elbow\n0,0,0\n1,1,0\n",
+            &["--max-velocity", "1.2"][..],
+            "traj.csv (line 2): point 0, joint shoulder: velocity 1.5 rad/s exceeds limit \
+             1.2 rad/s at t = 0.5 s, between points 0 and 1; fix the file and retry",
+        ),
+        (
+            "t,shoulder,elbow\n0,0,0\n1,0,1\n",
+            &["--max-acceleration", "5"][..],
+            "traj.csv (line 2): point 0, joint elbow: acceleration 6.0 rad/s^2 exceeds limit \
+             5.0 rad/s^2; fix the file and retry",
+        ),
+    ];
+    for (text, extra, want) in cases {
+        let file = write(dir.path(), "traj.csv", text);
+        let mut args = vec!["check", file.as_str()];
+        args.extend_from_slice(extra);
+        let output = run(&args);
+        assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+        let message = stderr(&output);
+        let message = message.trim().trim_start_matches("tdcim-client: ");
+        assert_eq!(message, format!("{}/{want}", dir.path().display()));
+    }
+}
+
+#[test]
+fn parse_errors_name_line_and_column() {
+    let dir = TempDir::new("client-parse");
+    let csv = write(dir.path(), "bad.csv", "t,a,b\n0,1,2\n0.5,1,oops\n");
+    let output = run(&["check", &csv]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains("bad.csv: line 3, column 7: `oops` is not a number"),
+        "{}",
+        stderr(&output)
+    );
+    let json = write(
+        dir.path(),
+        "bad.json",
+        "{\"joints\": [\"a\"],\n \"points\": [\n  {\"t\": 0, \"q\": [1, 2]}\n ]}\n",
+    );
+    let output = run(&["check", &json, "--json"]);
+    assert_eq!(output.status.code(), Some(2));
+    let answer: serde_json::Value =
+        serde_json::from_slice(&output.stdout).expect("JSON error object");
+    assert_eq!(answer["exit_code"], 2);
+    assert_eq!(
+        answer["error"],
+        format!("{json}: line 3, column 23: point 0: `q` has 2 values, expected 1 (one per joint)")
+    );
+}
+
+#[test]
+fn no_daemon_exits_3_and_says_what_to_do() {
+    let output = run(&[
+        "status",
+        "--instance",
+        &unique_instance("none"),
+        "--timeout-ms",
+        "300",
+    ]);
+    assert_eq!(output.status.code(), Some(3), "{}", stderr(&output));
+    assert!(stderr(&output).contains("start it"), "{}", stderr(&output));
+}
+
+#[test]
+fn generated_circle_checks_and_round_trips_as_json() {
+    let dir = TempDir::new("client-gen");
+    let out = dir.path().join("circle.json");
+    let out_text = out.display().to_string();
+    let output = run(&["gen", "circle", "--out", &out_text, "--json"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let answer: serde_json::Value = serde_json::from_slice(&output.stdout).expect("json");
+    assert_eq!(answer["points"], 401);
+    let output = run(&["check", &out_text, "--max-velocity", "0.2"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    // The elbow peaks near 0.1 rad/s: a 0.05 rad/s limit refuses it between knots.
+    let output = run(&["check", &out_text, "--max-velocity", "0.05"]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(stderr(&output).contains("velocity"), "{}", stderr(&output));
+}
+
+/// An in-test command server: accepts everything, counts upload requests, answers rejects for
+/// `Start`.
+fn serve_commands(instance: &str, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<Vec<u32>> {
+    let instance = instance.to_string();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let handle = std::thread::spawn(move || {
+        let node = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .expect("node");
+        let name = service_name(&instance, CONTROL_SERVICE).expect("name");
+        let service = node
+            .service_builder(&name.as_str().try_into().expect("service name"))
+            .request_response::<ClientRequest, ClientResponse>()
+            .max_servers(1)
+            .max_clients(4)
+            .max_active_requests_per_client(1)
+            .enable_fire_and_forget_requests(false)
+            .create()
+            .expect("service");
+        let server = service.server_builder().create().expect("server");
+        ready_tx.send(()).expect("ready");
+        let mut kinds = Vec::new();
+        let mut points_seen = 0u32;
+        while !stop.load(Ordering::Relaxed) {
+            while let Some(active) = server.receive().expect("receive") {
+                let request = *active.payload();
+                kinds.push(request.kind);
+                let response = match request.validate() {
+                    Ok(RequestKind::Start) => ClientResponse::rejected(
+                        &request,
+                        2,
+                        REJECT_INVALID_STATE,
+                        "start is not allowed in state fault",
+                    ),
+                    Ok(RequestKind::UploadChunk) => {
+                        points_seen += request.n_points;
+                        ClientResponse::accepted(&request, 2)
+                    }
+                    Ok(RequestKind::UploadCommit) if request.total_points != points_seen => {
+                        ClientResponse::rejected(&request, 2, REJECT_UPLOAD_SEQUENCE, "count")
+                    }
+                    Ok(_) => ClientResponse::accepted(&request, 2),
+                    Err(error) => ClientResponse::rejected(
+                        &request,
+                        2,
+                        REJECT_BAD_REQUEST,
+                        &error.to_string(),
+                    ),
+                };
+                active.send_copy(response).expect("answer");
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        kinds
+    });
+    ready_rx
+        .recv_timeout(Duration::from_secs(5))
+        .expect("server up");
+    handle
+}
+
+#[test]
+fn upload_is_chunked_and_daemon_rejections_exit_2() {
+    let dir = TempDir::new("client-upload");
+    let instance = unique_instance("upload");
+    let stop = Arc::new(AtomicBool::new(false));
+    let server = serve_commands(&instance, stop.clone());
+    let file = dir.path().join("circle.csv").display().to_string();
+    assert!(run(&["gen", "circle", "--out", &file]).status.success());
+    let output = run(&[
+        "upload",
+        &file,
+        "--instance",
+        &instance,
+        "--id",
+        "7",
+        "--json",
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let answer: serde_json::Value = serde_json::from_slice(&output.stdout).expect("json");
+    assert_eq!(answer["trajectory_id"], 7);
+    let output = run(&["start", "--instance", &instance, "--id", "7"]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output)
+            .contains("start rejected (invalid-state): start is not allowed in state fault"),
+        "{}",
+        stderr(&output)
+    );
+    stop.store(true, Ordering::Relaxed);
+    let kinds = server.join().expect("server thread");
+    // 401 points: begin, ceil(401 / 64) = 7 chunks, commit; then the start.
+    let mut want = vec![RequestKind::UploadBegin.as_u32()];
+    want.extend([RequestKind::UploadChunk.as_u32(); 7]);
+    want.push(RequestKind::UploadCommit.as_u32());
+    want.push(RequestKind::Start.as_u32());
+    assert_eq!(kinds, want);
+}
+
+/// Publishes `n_cycles` telemetry frames (1 ms apart in daemon time) on `instance`, skipping
+/// the cycles in `skip`, paced so that the recorder keeps up.
+fn publish_telemetry(instance: &str, n_cycles: u64, skip: &[u64]) {
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .expect("node");
+    let name = service_name(instance, TELEMETRY_SERVICE).expect("name");
+    let service = node
+        .service_builder(&name.as_str().try_into().expect("service name"))
+        .publish_subscribe::<TelemetryFrame>()
+        .max_publishers(1)
+        .max_subscribers(4)
+        .history_size(0)
+        .subscriber_max_buffer_size(4096)
+        .enable_safe_overflow(true)
+        .create()
+        .expect("telemetry service");
+    let publisher = service.publisher_builder().create().expect("publisher");
+    // Wait for the recorder's subscriber.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while service.dynamic_config().number_of_subscribers() == 0 {
+        assert!(Instant::now() < deadline, "no subscriber came");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let mut frame = TelemetryFrame::new(2);
+    for cycle in 1..=n_cycles {
+        if skip.contains(&cycle) {
+            continue;
+        }
+        frame.cycle = cycle;
+        frame.monotonic_ns = 5_000_000_000 + cycle * 1_000_000;
+        frame.state = STATE_RUNNING;
+        frame.e_rad[1] = cycle as f64 * 1e-6;
+        frame.tau_nm[0] = -(cycle as f64);
+        publisher.send_copy(frame).expect("send");
+        if cycle % 256 == 0 {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+#[test]
+fn record_to_mcap_reads_back_every_cycle_and_reports_gaps() {
+    let dir = TempDir::new("client-mcap");
+    let instance = unique_instance("mcap");
+    let out = dir.path().join("run.mcap");
+    let out_text = out.display().to_string();
+    let instance_for_publisher = instance.clone();
+    // Cycles 1..=3000, with 1500 and 1501 missing; the recording spans 2.5 s of daemon time,
+    // so it holds cycles 1..=2500 minus the two.
+    let publisher = std::thread::spawn(move || {
+        // Let the recorder open the service only after it exists.
+        publish_telemetry(&instance_for_publisher, 3000, &[1500, 1501]);
+    });
+    // The service must exist before the recorder opens it: retry briefly.
+    let mut output = None;
+    for _ in 0..100 {
+        let attempt = run(&[
+            "record",
+            "--out",
+            &out_text,
+            "--duration",
+            "2.5s",
+            "--joints",
+            "shoulder,elbow",
+            "--instance",
+            &instance,
+            "--json",
+        ]);
+        if attempt.status.code() != Some(3) {
+            output = Some(attempt);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let output = output.expect("record ran");
+    publisher.join().expect("publisher");
+    assert!(output.status.success(), "{}", stderr(&output));
+    let summary: serde_json::Value = serde_json::from_slice(&output.stdout).expect("json");
+    assert_eq!(summary["frames"], 2498);
+    assert_eq!(summary["missing_cycles"], 2);
+    assert_eq!(summary["gaps"], 1);
+    assert_eq!(summary["ended_by"], "duration");
+    assert!(
+        stderr(&output).contains("2 cycles missing before cycle 1502"),
+        "{}",
+        stderr(&output)
+    );
+
+    let bytes = std::fs::read(&out).expect("read mcap");
+    let mut cycles = Vec::new();
+    for message in mcap::MessageStream::new(&bytes).expect("mcap stream") {
+        let message = message.expect("message");
+        assert_eq!(message.channel.topic, "/tdcim/telemetry");
+        assert_eq!(message.channel.message_encoding, "json");
+        let schema = message.channel.schema.as_ref().expect("schema");
+        assert_eq!(schema.encoding, "jsonschema");
+        assert_eq!(schema.name, "tdcim.Telemetry");
+        let value: serde_json::Value = serde_json::from_slice(&message.data).expect("json");
+        let cycle = value["cycle"].as_u64().expect("cycle");
+        assert_eq!(message.log_time, 5_000_000_000 + cycle * 1_000_000);
+        let e_rad = value["joints"]["elbow"]["e_rad"].as_f64().expect("e_rad");
+        assert!((e_rad - cycle as f64 * 1e-6).abs() <= 1e-15 * e_rad.abs(), "{e_rad}");
+        assert_eq!(value["joints"]["shoulder"]["tau_nm"], -(cycle as f64));
+        cycles.push(cycle);
+    }
+    let want: Vec<u64> = (1..=2500).filter(|c| *c != 1500 && *c != 1501).collect();
+    assert_eq!(cycles, want);
+    let summary = mcap::Summary::read(&bytes)
+        .expect("summary")
+        .expect("present");
+    let schema_json: serde_json::Value =
+        serde_json::from_slice(&summary.schemas.values().next().expect("one schema").data)
+            .expect("schema is JSON");
+    assert_eq!(
+        schema_json["properties"]["joints"]["properties"]["elbow"]["properties"]["e_rad"]["type"],
+        "number"
+    );
+}
+
+fn synthetic_run_csv(dir: &Path) -> PathBuf {
+    let mut text = String::from("t_s");
+    for joint in ["shoulder", "elbow"] {
+        for column in [
+            "q_rad",
+            "qd_rad_s",
+            "q_des_rad",
+            "e_rad",
+            "tau_nm",
+            "hhat_nm",
+            "eps_rad_s2",
+        ] {
+            text.push_str(&format!(",{column}_{joint}"));
+        }
+    }
+    text.push('\n');
+    for step in 0..2000 {
+        let t = step as f64 * 1e-3;
+        let phase = std::f64::consts::TAU * t / 2.0;
+        let q = [0.5 + 0.02 * phase.sin(), 1.5 + 0.03 * phase.cos()];
+        let e = [1e-4 * (3.0 * phase).sin(), -2e-4 * phase.sin()];
+        text.push_str(&format!("{t}"));
+        for joint in 0..2 {
+            text.push_str(&format!(
+                ",{},0,{},{},{},0,0",
+                q[joint] - e[joint],
+                q[joint],
+                e[joint],
+                2.0 * phase.cos()
+            ));
+        }
+        text.push('\n');
+    }
+    let path = dir.join("run.csv");
+    std::fs::write(&path, text).expect("write csv");
+    path
+}
+
+#[test]
+fn plot_writes_a_png() {
+    let dir = TempDir::new("client-plot");
+    let csv = synthetic_run_csv(dir.path());
+    let png = dir.path().join("fig.png");
+    let output = client()
+        .arg("plot")
+        .arg(&csv)
+        .arg("--out")
+        .arg(&png)
+        .arg("--json")
+        .output()
+        .expect("plot");
+    assert!(output.status.success(), "{}", stderr(&output));
+    let bytes = std::fs::read(&png).expect("png written");
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    // IHDR: width and height, big-endian, at bytes 16..24.
+    assert_eq!(
+        u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]),
+        1600
+    );
+    assert_eq!(
+        u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]),
+        1000
+    );
+    let answer: serde_json::Value = serde_json::from_slice(&output.stdout).expect("json");
+    let max = answer["runs"][0]["max_abs_error_deg"][1]
+        .as_f64()
+        .expect("max");
+    assert!((max - 2e-4f64.to_degrees()).abs() < 1e-6, "{max}");
+}
+
+/// With the real daemon and plant (built by the harness): 10 s of telemetry at 1 kHz in real
+/// time (`--cycles 10000`) hold exactly the cycles run — consecutive cycle numbers, 10 000
+/// frames, 0 drops; and the deadlines span 10 s minus the periods the daemon skipped after late
+/// wake-ups (it never catches up in a burst, so a skipped period has no cycle to record).
+#[test]
+fn ten_second_recording_of_the_real_daemon_holds_every_cycle() {
+    let dir = TempDir::new("client-record10");
+    let bin = bin_dir();
+    let instance = unique_instance("rec10");
+    let scenario = workspace_root().join("scenarios/paper-scara-circle.toml");
+    let config = workspace_root().join("daemon/config/paper-scara.toml");
+    let config_text = std::fs::read_to_string(&config)
+        .expect("config")
+        .replace("sensor_timeout_cycles = 10", "sensor_timeout_cycles = 100");
+    let config = dir.path().join("tdcimd.toml");
+    std::fs::write(&config, config_text).expect("write config");
+    let scenario = scenario.display().to_string();
+    let config = config.display().to_string();
+    let _plant = ChildGuard::spawn(
+        "plant",
+        &bin.join("tdcim-plant-sim"),
+        &["serve", &scenario, "--instance", &instance],
+        dir.path(),
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let mut daemon = ChildGuard::spawn(
+        "daemon",
+        &bin.join("tdcimd"),
+        &["--config", &config, "--instance", &instance],
+        dir.path(),
+    );
+    let ready = tdcim_tests::wait_until(Duration::from_secs(20), || {
+        run(&["status", "--instance", &instance, "--json"])
+            .status
+            .success()
+    });
+    assert!(ready, "daemon not answering: {}", daemon.stderr());
+    let out = dir.path().join("run.csv");
+    let out_text = out.display().to_string();
+    let output = run(&[
+        "record",
+        "--out",
+        &out_text,
+        "--cycles",
+        "10000",
+        "--joints",
+        "shoulder,elbow",
+        "--instance",
+        &instance,
+        "--json",
+    ]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let summary: serde_json::Value = serde_json::from_slice(&output.stdout).expect("json");
+    assert_eq!(summary["ended_by"], "cycles", "{summary}");
+    assert_eq!(summary["frames"], 10_000, "{summary}");
+    assert_eq!(summary["missing_cycles"], 0, "{summary}");
+    assert_eq!(summary["daemon_drops"], 0, "{summary}");
+    let first = summary["first_cycle"].as_u64().expect("first");
+    assert_eq!(summary["last_cycle"].as_u64(), Some(first + 9_999));
+    let text = std::fs::read_to_string(&out).expect("csv");
+    assert_eq!(text.lines().count(), 10_001);
+    assert!(text.starts_with("t_s,q_rad_shoulder,qd_rad_s_shoulder,q_des_rad_shoulder"));
+    daemon.signal(nix::sys::signal::Signal::SIGTERM);
+    assert!(daemon.wait_timeout(Duration::from_secs(10)).is_some());
+}
