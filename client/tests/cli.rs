@@ -332,7 +332,10 @@ fn record_to_mcap_reads_back_every_cycle_and_reports_gaps() {
         let cycle = value["cycle"].as_u64().expect("cycle");
         assert_eq!(message.log_time, 5_000_000_000 + cycle * 1_000_000);
         let e_rad = value["joints"]["elbow"]["e_rad"].as_f64().expect("e_rad");
-        assert!((e_rad - cycle as f64 * 1e-6).abs() <= 1e-15 * e_rad.abs(), "{e_rad}");
+        assert!(
+            (e_rad - cycle as f64 * 1e-6).abs() <= 1e-15 * e_rad.abs(),
+            "{e_rad}"
+        );
         assert_eq!(value["joints"]["shoulder"]["tau_nm"], -(cycle as f64));
         cycles.push(cycle);
     }
