@@ -9,6 +9,7 @@
 
 pub mod backend;
 pub mod config;
+pub mod doctor;
 pub mod gateway;
 pub mod ring;
 pub mod rt_loop;

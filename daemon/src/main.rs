@@ -62,6 +62,16 @@ enum Command {
         /// The file.
         file: PathBuf,
     },
+    /// Preflight of this machine for real-time control: kernel, rlimits, isolated CPUs, CPU
+    /// governor, cpu_dma_latency, CAN interfaces, the systemd unit. Exit 0 when nothing fails.
+    Doctor {
+        /// Print the checks as JSON.
+        #[arg(long)]
+        json: bool,
+        /// Also check this configuration's settings (CAN interface, CPU, priority).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
 }
 
 fn parse_kind(text: &str) -> Result<ControllerKind, String> {
@@ -80,6 +90,9 @@ fn main() {
         .init();
     let result = match &cli.command {
         Some(Command::CheckConfig { file }) => check_config(file),
+        Some(Command::Doctor { json, config }) => {
+            std::process::exit(tdcimd::doctor::run(*json, config.as_deref()))
+        }
         None => run_daemon(&cli),
     };
     if let Err(error) = result {
