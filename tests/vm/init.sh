@@ -31,6 +31,11 @@ if [ "$mode" = chroot ]; then
     mount --bind /sys /host/sys
     mount --bind /dev /host/dev
     mkdir -p /host/dev/shm /host/dev/pts
+    # devtmpfs lacks the links udev would make; bash process substitution needs /dev/fd.
+    ln -sf /proc/self/fd /host/dev/fd
+    ln -sf /proc/self/fd/0 /host/dev/stdin
+    ln -sf /proc/self/fd/1 /host/dev/stdout
+    ln -sf /proc/self/fd/2 /host/dev/stderr
     mount -t tmpfs -o mode=1777 tmpfs /host/dev/shm
     mount -t devpts devpts /host/dev/pts
     mount -t tmpfs -o mode=1777 tmpfs /host/tmp

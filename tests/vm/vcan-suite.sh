@@ -51,9 +51,11 @@ frames_since() { tail -n +"$(($1 + 1))" "$log" | awk '{print $3}'; }
 expect_frames() {
     local start=$1 deadline=$((SECONDS + 5)) got
     shift
-    local want="$*"
+    (($# > 0)) || return 0
+    local want="$*" patterns=() frame
+    for frame in "$@"; do patterns+=(-e "$frame"); done
     while :; do
-        got=$(frames_since "$start" | grep -xF -f <(printf '%s\n' "$@") | tr '\n' ' ')
+        got=$(frames_since "$start" | grep -xF "${patterns[@]}" | tr '\n' ' ')
         [[ ${got% } == "$want" || ${got% } == "$want "* ]] && return 0
         if ((SECONDS >= deadline)); then
             echo "    expected: $want"
@@ -74,12 +76,14 @@ expect_none() {
     fi
 }
 
-# send_expect FRAME EXPECTED...: cansend FRAME and expect the EXPECTED frames after it.
+# send_expect FRAME EXPECTED...: cansend FRAME and expect it and the EXPECTED frames (in
+# this order) after it. vcan on SMP does not order frames of different senders, so the
+# request may be logged after the answer.
 send_expect() {
     local start frame=$1
     shift
     start=$(n_lines)
-    cansend "$iface" "$frame" && expect_frames "$start" "$frame" "$@"
+    cansend "$iface" "$frame" && expect_frames "$start" "$frame" && expect_frames "$start" "$@"
 }
 
 run_case() {
@@ -99,7 +103,7 @@ start_plant() {
     candump -L "$iface" >"$log" &
     dump_pid=$!
     sleep 0.3
-    "$plant_sim" serve "$scenario" --can "$iface" --nodes 1,2 --watchdog-ms 300 \
+    "$plant_sim" serve "$scenario" --can "$iface" --nodes 1,2 --watchdog-ms 2000 \
         >"$work/plant.log" 2>&1 &
     plant_pid=$!
 }
@@ -129,26 +133,43 @@ case_nmt_and_sync() {
     send_expect 601#2F00180201000000 581#6000180200000000 || return 1
     start=$(n_lines)
     cansend "$iface" 000#0101
-    cansend "$iface" 080#
+    expect_frames "$start" 000#0101 || return 1
     # Node 1 answers SYNC with TPDO1 = statusword 0x0250; node 2 (pre-operational) is silent.
-    expect_frames "$start" 000#0101 080# 181#5002 || return 1
+    send_expect 080# 181#5002 || return 1
     sleep 0.3
     expect_none "$start" '^(182|282|382|482)#'
 }
 
 case_enable_and_watchdog() {
-    local start
-    # RPDO1 (controlword, event driven): shutdown, switch on, enable operation.
-    cansend "$iface" 201#0600
-    cansend "$iface" 201#0700
-    cansend "$iface" 201#0F00
-    # Operation enabled = 0x0237.
-    send_expect 080# 181#3702 || return 1
-    # Now silence: after the 300 ms watchdog the drive quick-stops (EMCY 0x8100, SYNC
-    # timeout) and reports Quick stop active (0x0217).
+    local start sync_pid rpdo_pid enabled
+    # RPDO1 (controlword, event driven): shutdown, switch on.
+    send_expect 201#0600 || return 1
+    send_expect 201#0700 || return 1
+    # The watchdog is armed since NMT start and the VM is slow between commands, so SYNC and
+    # the enable-operation RPDO come from cangen every 20 ms while the drive is enabled.
     start=$(n_lines)
-    expect_frames "$start" 081#0081110000000000 || return 1
-    send_expect 601#4041600000000000 581#4B41600017020000
+    cangen "$iface" -I 080 -L 0 -g 20 &
+    sync_pid=$!
+    cangen "$iface" -I 201 -L 2 -D 0F00 -g 20 &
+    rpdo_pid=$!
+    # Operation enabled = 0x0237 in the TPDO answering SYNC.
+    expect_frames "$start" 181#3702
+    enabled=$?
+    # The master "stops commanding": RPDOs stop, SYNC goes on. After the 2 s watchdog the
+    # drive quick-stops with EMCY 0x8250 (RPDO timeout, register 0x11) and TPDOs report
+    # Quick stop active (0x0217).
+    kill "$rpdo_pid"
+    start=$(n_lines)
+    if ((enabled == 0)); then
+        expect_frames "$start" 081#5082110000000000 181#1702
+        enabled=$?
+    fi
+    kill "$sync_pid"
+    wait "$sync_pid" "$rpdo_pid" 2>/dev/null
+    ((enabled == 0)) || return 1
+    send_expect 601#4041600000000000 581#4B41600017020000 || return 1
+    # The plant sees no torque: the drive's target torque 0x6071 reads 0.
+    send_expect 601#4071600000000000 581#4B71600000000000
 }
 
 case_emcy_on_injected_fault() {
