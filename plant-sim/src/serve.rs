@@ -342,7 +342,7 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
         }
         if options.lockstep {
             n_spins = n_spins.wrapping_add(1);
-            if n_spins % 32 == 0 {
+            if n_spins.is_multiple_of(32) {
                 std::thread::yield_now();
             } else {
                 std::hint::spin_loop();
