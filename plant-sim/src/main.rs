@@ -80,6 +80,10 @@ enum Command {
         /// Real time (iceoryx2): sample this long before the daemon's next cycle is due, us.
         #[arg(long, default_value_t = 250)]
         sample_lead_us: u64,
+        /// Lockstep: write sensor -> command round-trip statistics (ns: p50, p99, p999, max,
+        /// mean, n) to this JSON file at exit.
+        #[arg(long)]
+        rtt_json: Option<PathBuf>,
         /// Emulate CiA 402 drives on this SocketCAN interface (e.g. vcan0) instead of iceoryx2.
         #[arg(long)]
         can: Option<String>,
@@ -123,6 +127,7 @@ fn main() {
             instance,
             watchdog_ms,
             sample_lead_us,
+            rtt_json,
             can: None,
             ..
         } => serve::run(&serve::ServeOptions {
@@ -131,6 +136,7 @@ fn main() {
             instance: &instance,
             watchdog_ms,
             sample_lead_us,
+            rtt_json: rtt_json.as_deref(),
         }),
     };
     if let Err(error) = result {

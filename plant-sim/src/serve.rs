@@ -46,6 +46,57 @@ pub struct ServeOptions<'a> {
     pub watchdog_ms: u64,
     /// Real time: the sample is taken this long before the daemon's next cycle is due, µs.
     pub sample_lead_us: u64,
+    /// Lockstep: write round-trip statistics (publishing a sensor frame → receiving the command
+    /// that answers it, ns) here as JSON at exit.
+    pub rtt_json: Option<&'a Path>,
+}
+
+/// Sensor → command round trips of lockstep mode, ns.
+struct RoundTrips {
+    histogram: hdrhistogram::Histogram<u64>,
+    /// When the frame now waiting for its answer was first published, and its `seq`.
+    published: Option<(Instant, u64)>,
+}
+
+impl RoundTrips {
+    fn new() -> anyhow::Result<RoundTrips> {
+        Ok(RoundTrips {
+            histogram: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000_000, 3)
+                .map_err(|error| anyhow::anyhow!("round-trip histogram: {error}"))?,
+            published: None,
+        })
+    }
+
+    fn published(&mut self, seq: u64, at: Instant) {
+        if self.published.is_none_or(|(_, waiting)| waiting != seq) {
+            self.published = Some((at, seq));
+        }
+    }
+
+    fn answered(&mut self, seq: u64, at: Instant) {
+        if let Some((sent, waiting)) = self.published
+            && waiting == seq
+        {
+            let ns = at.saturating_duration_since(sent).as_nanos() as u64;
+            self.histogram.saturating_record(ns.max(1));
+            self.published = None;
+        }
+    }
+
+    fn write(&self, path: &Path) -> anyhow::Result<()> {
+        let histogram = &self.histogram;
+        let n = histogram.len();
+        let stats = serde_json::json!({
+            "p50": if n > 0 { histogram.value_at_quantile(0.50) } else { 0 },
+            "p99": if n > 0 { histogram.value_at_quantile(0.99) } else { 0 },
+            "p999": if n > 0 { histogram.value_at_quantile(0.999) } else { 0 },
+            "max": histogram.max(),
+            "mean": histogram.mean(),
+            "n": n,
+        });
+        std::fs::write(path, format!("{stats}\n"))
+            .map_err(|error| anyhow::anyhow!("cannot write {}: {error}", path.display()))
+    }
 }
 
 /// How long without an answer before the newest frame is published again.
@@ -185,11 +236,13 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
     let mut next_sample_at: Option<Instant> = None;
     let sample_lead = Duration::from_micros(options.sample_lead_us);
 
+    let mut round_trips = RoundTrips::new()?;
     let measurement = rig.measure(period);
     frames.fill(&measurement, &held_tau_nm, lockstep_status);
     publisher
         .send_copy(frames.frame)
         .map_err(iox("publish the first sensor frame"))?;
+    round_trips.published(frames.frame.seq, Instant::now());
     eprintln!(
         "tdcim-plant-sim serve: {} ({} joints), {} mode, instance `{}`, drive watchdog {} ms",
         scenario.name,
@@ -210,6 +263,9 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
             if sample.validate().is_ok() && sample.seq != last_command_seq {
                 command = *sample;
                 fresh = true;
+                if options.lockstep {
+                    round_trips.answered(command.answers_seq, Instant::now());
+                }
             }
         }
         let now = Instant::now();
@@ -248,6 +304,7 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
                         };
                     frames.fill(&measurement, &held_tau_nm, status);
                     let _ = publisher.send_copy(frames.frame);
+                    round_trips.published(frames.frame.seq, Instant::now());
                     last_publish_at = now;
                     answered = false;
                 } else {
@@ -337,6 +394,9 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
                     "tdcim-plant-sim serve: {name}: exiting after {n_commands} commands, plant time {} s",
                     rig.state().t.as_secs_f64()
                 );
+                if let Some(path) = options.rtt_json {
+                    round_trips.write(path)?;
+                }
                 return Ok(());
             }
         }
