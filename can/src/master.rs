@@ -57,11 +57,18 @@ pub struct MasterConfig {
     pub enable_timeout_ns: u64,
     /// Consecutive cycles without TPDOs after which an axis faults (≥ 1).
     pub max_missed_tpdo_cycles: u32,
+    /// Grace period after NMT start during which a Pre-operational heartbeat is not a
+    /// fault: a heartbeat the drive produced just before it processed the NMT start can
+    /// reach the master after the start was sent. It ends early for a node once that node
+    /// reports Operational (heartbeat) or sends a PDO; a boot-up or Stopped heartbeat is a
+    /// fault even within it.
+    pub nmt_start_grace_ns: u64,
 }
 
 impl MasterConfig {
     /// Defaults for a cycle period: 100 ms heartbeat with a 300 ms timeout, no velocity
-    /// TPDO, 100 ms SDO timeout, 2 s to enable, fault after 2 missed TPDO cycles.
+    /// TPDO, 100 ms SDO timeout, 2 s to enable, fault after 2 missed TPDO cycles, 200 ms
+    /// grace for stale Pre-operational heartbeats after NMT start.
     pub fn new(cycle_period_ns: u64) -> Self {
         Self {
             cycle_period_ns,
@@ -71,6 +78,7 @@ impl MasterConfig {
             sdo_timeout_ns: 100_000_000,
             enable_timeout_ns: 2_000_000_000,
             max_missed_tpdo_cycles: 2,
+            nmt_start_grace_ns: 200_000_000,
         }
     }
 }
@@ -556,6 +564,9 @@ struct AxisRuntime {
     previous_sample: Option<(i32, u64)>,
     last_heartbeat_ns: u64,
     controlword: u16,
+    /// The node reported Operational (heartbeat or PDO) since NMT start: the start grace
+    /// for stale Pre-operational heartbeats is over for it.
+    operational_seen: bool,
 }
 
 impl AxisRuntime {
@@ -615,6 +626,7 @@ impl Master {
                 previous_sample: None,
                 last_heartbeat_ns: 0,
                 controlword: 0,
+                operational_seen: false,
             });
         }
         Ok(Self {
@@ -758,6 +770,7 @@ impl Master {
                 ))?;
                 axis.last_heartbeat_ns = now_ns;
                 axis.controlword = DriveCommand::DisableVoltage.controlword();
+                axis.operational_seen = false;
             }
             self.phase = MasterPhase::Enabling;
             self.enable_started_ns = now_ns;
@@ -862,10 +875,16 @@ impl Master {
             },
             Cob::Heartbeat(_) => match decode_heartbeat(frame) {
                 Ok((_, state)) => {
+                    let in_start_grace = self.in_start_grace(axis_idx, now_ns);
                     if let Some(axis) = self.axes[axis_idx].as_mut() {
                         axis.last_heartbeat_ns = now_ns;
+                        if state == NmtState::Operational {
+                            axis.operational_seen = true;
+                        }
                     }
+                    let stale_pre_operational = state == NmtState::PreOperational && in_start_grace;
                     if state != NmtState::Operational
+                        && !stale_pre_operational
                         && matches!(self.phase, MasterPhase::Enabling | MasterPhase::Operational)
                     {
                         self.raise(node, AxisFault::NmtStateChanged { state });
@@ -878,6 +897,7 @@ impl Master {
                 Ok((_, tpdo)) => {
                     if let Some(axis) = self.axes[axis_idx].as_mut() {
                         axis.tpdo1 = Some(tpdo);
+                        axis.operational_seen = true;
                     }
                     FrameDisposition::Consumed
                 }
@@ -896,6 +916,17 @@ impl Master {
             }
             _ => FrameDisposition::Ignored,
         }
+    }
+
+    /// Whether a Pre-operational heartbeat of axis `axis_idx` may still be a stale one
+    /// produced before the NMT start ([`MasterConfig::nmt_start_grace_ns`]).
+    fn in_start_grace(&self, axis_idx: usize, now_ns: u64) -> bool {
+        let Some(axis) = self.axes[axis_idx].as_ref() else {
+            return false;
+        };
+        !axis.operational_seen
+            && matches!(self.phase, MasterPhase::Enabling | MasterPhase::Operational)
+            && now_ns.saturating_sub(self.enable_started_ns) <= self.config.nmt_start_grace_ns
     }
 
     fn on_sdo_response(&mut self, axis_idx: usize, frame: &CanFrame) -> FrameDisposition {
@@ -1138,5 +1169,116 @@ impl Master {
         }
         self.phase = MasterPhase::Disabled;
         Ok(self.status())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::emulator::{DriveEmulator, DriveEmulatorConfig};
+    use crate::sim_bus::InProcessBus;
+
+    const CYCLE_NS: u64 = 1_000_000;
+
+    fn bus() -> InProcessBus {
+        let scaling = AxisScaling::new(4096, 10.0, 3000).unwrap();
+        let nodes = [NodeId::new(1).unwrap(), NodeId::new(2).unwrap()];
+        let axes: Vec<AxisConfig> = nodes
+            .iter()
+            .map(|&node| AxisConfig { node, scaling })
+            .collect();
+        let master = Master::new(MasterConfig::new(CYCLE_NS), &axes).unwrap();
+        let drives = nodes
+            .iter()
+            .map(|&node| {
+                DriveEmulator::new(DriveEmulatorConfig {
+                    node,
+                    scaling,
+                    watchdog_timeout_ns: 50 * CYCLE_NS,
+                })
+            })
+            .collect();
+        let mut bus = InProcessBus::new(master, drives, CYCLE_NS);
+        bus.power_on_drives();
+        bus
+    }
+
+    fn heartbeat(node: u8, state: NmtState) -> CanFrame {
+        CanFrame::new(0x700 + u16::from(node), &[state.byte()]).unwrap()
+    }
+
+    fn run_to_enabling(bus: &mut InProcessBus) {
+        let n_cycles = bus.run_until(200, &[0.0, 0.0], |s| s.phase != MasterPhase::Configuring);
+        assert!(n_cycles.is_some(), "{:?}", bus.master.status());
+        assert_eq!(bus.master.phase(), MasterPhase::Enabling);
+    }
+
+    #[test]
+    fn stale_pre_operational_heartbeat_after_nmt_start_is_not_a_fault() {
+        let mut bus = bus();
+        // Node 2's first TPDO comes late, so nothing Operational is heard from it yet when
+        // the stale heartbeat arrives.
+        bus.set_rule(0x182, crate::sim_bus::FaultRule::Delay { cycles: 1 });
+        run_to_enabling(&mut bus);
+        // The drive produced this heartbeat just before it processed the NMT start; over a
+        // real bus it reaches the master after the start went out.
+        assert!(bus.master.in_start_grace(1, bus.now_ns()));
+        bus.inject(heartbeat(2, NmtState::PreOperational));
+        assert_eq!(bus.master.fault(), None);
+        bus.clear_rule(0x182);
+        bus.run_cycle(&[0.0, 0.0]);
+        assert_eq!(bus.master.fault(), None);
+        let n_cycles = bus.run_until(100, &[0.0, 0.0], |s| s.phase == MasterPhase::Operational);
+        assert!(n_cycles.is_some(), "{:?}", bus.master.status());
+        assert_eq!(bus.master.fault(), None);
+    }
+
+    #[test]
+    fn pre_operational_heartbeat_is_a_fault_once_the_node_was_operational() {
+        let mut bus = bus();
+        run_to_enabling(&mut bus);
+        // One cycle later node 1 has sent a TPDO: it is operational, the grace is over for it
+        // even though the grace period has not elapsed.
+        bus.run_cycle(&[0.0, 0.0]);
+        bus.inject(heartbeat(1, NmtState::PreOperational));
+        assert_eq!(
+            bus.master.fault(),
+            Some(MasterFault::Axis(NodeFault {
+                node: NodeId::new(1).unwrap(),
+                fault: AxisFault::NmtStateChanged {
+                    state: NmtState::PreOperational
+                },
+            }))
+        );
+    }
+
+    #[test]
+    fn grace_period_expires_and_boot_up_is_never_excused() {
+        let mut bus = bus();
+        run_to_enabling(&mut bus);
+        bus.master.axes[1].as_mut().unwrap().operational_seen = false;
+        bus.master.enable_started_ns = 0;
+        let late_ns = MasterConfig::new(CYCLE_NS).nmt_start_grace_ns + 1;
+        assert!(!bus.master.in_start_grace(1, late_ns));
+        assert!(bus.master.in_start_grace(1, 0));
+        let mut bus = bus_with_boot_up();
+        assert!(matches!(
+            bus.master.fault(),
+            Some(MasterFault::Axis(NodeFault {
+                fault: AxisFault::NmtStateChanged {
+                    state: NmtState::BootUp
+                },
+                ..
+            }))
+        ));
+        bus.run_cycle(&[0.0, 0.0]);
+        assert_eq!(bus.master.phase(), MasterPhase::Stopped);
+    }
+
+    fn bus_with_boot_up() -> InProcessBus {
+        let mut bus = bus();
+        run_to_enabling(&mut bus);
+        bus.inject(heartbeat(2, NmtState::BootUp));
+        bus
     }
 }
