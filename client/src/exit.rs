@@ -30,6 +30,16 @@ impl Failure {
         }
     }
 
+    /// Exit code 1: this user may not use the daemon's shared memory.
+    pub fn permission_denied() -> Failure {
+        Failure {
+            code: EXIT_FAILURE,
+            message: "permission denied: join group tdcim (sudo usermod -aG tdcim $USER, then \
+                      log in again)"
+                .to_string(),
+        }
+    }
+
     /// Exit code 3.
     pub fn unreachable(message: impl Into<String>) -> Failure {
         Failure {

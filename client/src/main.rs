@@ -317,6 +317,11 @@ fn parse_duration(text: &str) -> Result<Duration, String> {
 fn main() {
     let cli = Cli::parse();
     let json = cli.json;
+    // Before any other iceoryx2 call: join the tdcim domain (root path, prefix).
+    if let Err(error) = tdcim_shm_types::setup_domain() {
+        eprintln!("tdcim-client: {error}");
+        std::process::exit(exit::EXIT_FAILURE);
+    }
     let code = match run(cli) {
         Ok(()) => EXIT_OK,
         Err(error) => {

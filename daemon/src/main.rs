@@ -88,6 +88,11 @@ fn main() {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .init();
+    // Before any other iceoryx2 call: join the tdcim domain (root path, prefix).
+    if let Err(error) = tdcim_shm_types::setup_domain() {
+        eprintln!("tdcimd: error: {error}");
+        std::process::exit(1);
+    }
     let result = match &cli.command {
         Some(Command::CheckConfig { file }) => check_config(file),
         Some(Command::Doctor { json, config }) => {

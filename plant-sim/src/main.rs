@@ -100,6 +100,11 @@ fn parse_kind(text: &str) -> Result<ControllerKind, String> {
 
 fn main() {
     let cli = Cli::parse();
+    // Before any other iceoryx2 call: join the tdcim domain (root path, prefix).
+    if let Err(error) = tdcim_shm_types::setup_domain() {
+        eprintln!("tdcim-plant-sim: error: {error}");
+        std::process::exit(1);
+    }
     let result = match cli.command {
         Command::Offline {
             scenario,

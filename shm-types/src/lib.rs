@@ -33,10 +33,12 @@
 #![no_std]
 #![forbid(unsafe_code)]
 
-#[cfg(test)]
+#[cfg(any(test, feature = "std"))]
 extern crate std;
 
 mod command;
+#[cfg(feature = "std")]
+mod domain;
 mod control_channel;
 mod header;
 mod sensor;
@@ -50,6 +52,8 @@ mod layout_tests;
 mod tests;
 
 pub use command::*;
+#[cfg(feature = "std")]
+pub use domain::*;
 pub use control_channel::*;
 pub use header::*;
 pub use sensor::*;
