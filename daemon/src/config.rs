@@ -144,6 +144,13 @@ pub struct JointSection {
     /// Symmetric velocity limit, rad/s.
     #[serde(default = "default_velocity_limit")]
     pub velocity_limit_rad_s: f64,
+    /// Symmetric acceleration limit of uploaded trajectories and of the stop, rad/s² (`inf`
+    /// for none).
+    #[serde(default = "default_unlimited")]
+    pub acceleration_limit_rad_s2: f64,
+    /// Jerk limit of the controlled stop, rad/s³ (`inf` for none).
+    #[serde(default = "default_unlimited")]
+    pub jerk_limit_rad_s3: f64,
     /// Symmetric torque limit, Nm (`inf` for none).
     #[serde(default = "default_torque_limit")]
     pub torque_limit_nm: f64,
@@ -164,6 +171,9 @@ fn default_velocity_limit() -> f64 {
     2.0
 }
 fn default_torque_limit() -> f64 {
+    f64::INFINITY
+}
+fn default_unlimited() -> f64 {
     f64::INFINITY
 }
 fn default_kd() -> f64 {
@@ -307,6 +317,18 @@ pub struct TrajectorySection {
     /// Largest distance of an uploaded trajectory's first point from the measured position, rad.
     #[serde(default = "default_start_tolerance")]
     pub start_tolerance_rad: f64,
+    /// How far ahead of the running trajectory's clock a splice takes effect, s (at least one
+    /// cycle).
+    #[serde(default = "default_splice_lead")]
+    pub splice_lead_s: f64,
+    /// Streaming: play-out delay behind the newest setpoint's time, s (two setpoint intervals
+    /// of the stream's rate is right: 0.02 s suits 100 Hz and faster).
+    #[serde(default = "default_stream_delay")]
+    pub stream_delay_s: f64,
+    /// Streaming: the stream starves (decelerate to hold) this long after the play-out passed
+    /// the newest setpoint, s.
+    #[serde(default = "default_stream_timeout")]
+    pub stream_timeout_s: f64,
 }
 
 fn default_max_points() -> usize {
@@ -318,6 +340,15 @@ fn default_stop_time() -> f64 {
 fn default_start_tolerance() -> f64 {
     0.01
 }
+fn default_splice_lead() -> f64 {
+    0.05
+}
+fn default_stream_delay() -> f64 {
+    0.02
+}
+fn default_stream_timeout() -> f64 {
+    0.1
+}
 
 impl Default for TrajectorySection {
     fn default() -> Self {
@@ -325,6 +356,9 @@ impl Default for TrajectorySection {
             max_points: default_max_points(),
             stop_time_s: default_stop_time(),
             start_tolerance_rad: default_start_tolerance(),
+            splice_lead_s: default_splice_lead(),
+            stream_delay_s: default_stream_delay(),
+            stream_timeout_s: default_stream_timeout(),
         }
     }
 }
@@ -425,6 +459,17 @@ impl DaemonConfig {
                     ),
                 );
             }
+            for (field, value) in [
+                ("acceleration_limit_rad_s2", joint.acceleration_limit_rad_s2),
+                ("jerk_limit_rad_s3", joint.jerk_limit_rad_s3),
+            ] {
+                if value.is_nan() || value <= 0.0 {
+                    return fail(
+                        &key(field),
+                        format!("{value} is invalid, expected a number > 0 (or inf)"),
+                    );
+                }
+            }
         }
         if let Err(error) = self.controller_config().validate() {
             return fail("joints / controller", error.to_string());
@@ -516,6 +561,31 @@ impl DaemonConfig {
                     self.trajectory.start_tolerance_rad
                 ),
             );
+        }
+        let period_s = 1.0 / f64::from(self.cycle.rate_hz.max(1));
+        for (key, value, lowest) in [
+            (
+                "trajectory.splice_lead_s",
+                self.trajectory.splice_lead_s,
+                period_s,
+            ),
+            (
+                "trajectory.stream_delay_s",
+                self.trajectory.stream_delay_s,
+                0.0,
+            ),
+            (
+                "trajectory.stream_timeout_s",
+                self.trajectory.stream_timeout_s,
+                period_s,
+            ),
+        ] {
+            if !(value >= lowest && value <= 10.0) {
+                return fail(
+                    key,
+                    format!("{value} is invalid, expected a number in [{lowest}, 10] s"),
+                );
+            }
         }
         Ok(())
     }

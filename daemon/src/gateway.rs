@@ -13,12 +13,17 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
+use tdcim_control::spline::{JointSpline, SpliceTiming};
+use tdcim_control::trajectory::ReferenceSample;
 use tdcim_control::{ControllerConfig, ControllerKind, MAX_JOINTS, Nanos};
 use tdcim_shm_types::*;
 
-use crate::ring::{GatewayEnds, RtCommand, SharedStatus, TelemetryRecord};
+use crate::ring::{
+    GatewayEnds, Handover, Reference, ReferenceSlot, RtCommand, SharedStatus, TelemetryRecord,
+};
+use crate::stream::StreamPoint;
 use crate::supervisor::{Request, State};
-use crate::upload::Upload;
+use crate::upload::{CommitBase, UPLOAD_FLAG_QUEUE, UPLOAD_FLAG_SPLICE, Upload};
 
 /// What the gateway needs to know.
 pub struct GatewaySettings {
@@ -38,6 +43,10 @@ pub struct GatewaySettings {
     pub cli_trajectory_id: u32,
     /// Upload limits and staging.
     pub upload: Upload,
+    /// How far ahead of the running trajectory's clock a splice takes effect, s.
+    pub splice_lead_s: f64,
+    /// Control period, s.
+    pub period_s: f64,
 }
 
 fn iox_error(what: &str, error: impl core::fmt::Debug) -> anyhow::Error {
@@ -179,11 +188,21 @@ pub fn run(
         config: settings.controller_config,
         cli_trajectory_id: settings.cli_trajectory_id,
         upload: settings.upload,
+        splice_lead_s: settings.splice_lead_s,
+        period_s: settings.period_s,
+        last: TelemetryFrame::zeroed(),
+        mirrors: Vec::new(),
+        stream_last: None,
+        stream_sent_at: None,
     };
+    for slot in ends.idle_slots.iter_mut() {
+        server_state.upload.prepare_slot(slot);
+    }
     let mut csv_error = None;
     loop {
         let mut n_moved = 0;
         while let Ok(record) = ends.telemetry.pop() {
+            server_state.last = record.frame;
             if telemetry.send_copy(record.frame).is_err() {
                 status.gateway_drops.fetch_add(1, Ordering::Relaxed);
             }
@@ -196,6 +215,10 @@ pub fn run(
             n_moved += 1;
         }
         while let Ok(slot) = ends.slots_out.pop() {
+            let id = slot.trajectory_id;
+            server_state
+                .mirrors
+                .retain(|(mirror_id, _)| *mirror_id != id);
             ends.idle_slots.push(slot);
         }
         loop {
@@ -229,7 +252,21 @@ struct ServerState {
     config: ControllerConfig,
     cli_trajectory_id: u32,
     upload: Upload,
+    splice_lead_s: f64,
+    period_s: f64,
+    /// The newest telemetry frame (the RT thread's state a cycle or two ago).
+    last: TelemetryFrame,
+    /// Copies of the splines handed to the RT thread (id, spline), to splice onto.
+    mirrors: Vec<(u32, JointSpline)>,
+    /// The newest accepted setpoint of the current stream.
+    stream_last: Option<StreamPoint>,
+    /// When it was sent to the RT thread.
+    stream_sent_at: Option<std::time::Instant>,
 }
+
+/// Largest distance between a committed trajectory's first point and the held setpoint at
+/// Start, rad (the commit made them equal; anything more means the arm moved since).
+const START_MATCH_RAD: f64 = 1e-6;
 
 fn status_report(status: &SharedStatus, upload: &Upload) -> StatusReport {
     let mut report = StatusReport::zeroed();
@@ -308,14 +345,21 @@ impl ServerState {
             RequestKind::Start => {
                 need_state(&[STATE_READY], "start")?;
                 let id = request.trajectory_id;
-                if let Some(slot) = self.upload.take_committed_slot(id) {
-                    if let Err(rtrb::PushError::Full(slot)) = ends.slots_in.push(slot) {
-                        ends.idle_slots.push(slot);
+                if let Some(first) = self.committed_first_point(id) {
+                    let n = self.n_joints;
+                    if (0..n).any(|joint| {
+                        (first.q_rad[joint] - self.last.q_des_rad[joint]).abs() > START_MATCH_RAD
+                    }) {
                         return Err((
-                            REJECT_BUSY,
-                            "the RT thread did not take the trajectory, retry".into(),
+                            REJECT_INVALID_STATE,
+                            "the held position moved since the commit (the committed trajectory \
+                             began at the end of a motion that did not complete); upload it again"
+                                .into(),
                         ));
                     }
+                }
+                if let Some(slot) = self.upload.take_committed_slot(id) {
+                    self.hand_over(slot, Handover::Start, ends)?;
                 } else if !(id == 0 && status.trajectory_id.load(Ordering::Relaxed) != 0
                     || id != 0
                         && (id == self.cli_trajectory_id
@@ -361,22 +405,310 @@ impl ServerState {
             }
             RequestKind::UploadBegin => self.upload.begin(request, self.n_joints),
             RequestKind::UploadChunk => self.upload.chunk(request, self.n_joints),
-            RequestKind::UploadCommit => {
-                let measured: [f64; MAX_JOINTS] =
-                    core::array::from_fn(|joint_idx| status.q_rad(joint_idx));
-                let ready = state == STATE_READY || state == STATE_RUNNING;
-                self.upload
-                    .commit(request, &measured, ready, &mut ends.idle_slots)
-            }
-            RequestKind::StreamSetpoint => Err((
-                REJECT_INVALID_STATE,
-                "streaming is not implemented yet; upload a trajectory instead".into(),
-            )),
+            RequestKind::UploadCommit => self.commit(request, ends, state),
+            RequestKind::StreamSetpoint => self.stream_setpoint(request, ends, state),
             RequestKind::Dump => Err((
                 REJECT_INTERNAL,
                 "the flight recorder is not implemented yet".into(),
             )),
         }
+    }
+
+    /// The first point of the committed trajectory `id` (0: any), if one is committed.
+    fn committed_first_point(&self, id: u32) -> Option<ReferenceSample> {
+        let slot = self.upload.committed_slot()?;
+        if id != 0 && slot.trajectory_id != id {
+            return None;
+        }
+        let Reference::Spline(spline) = &slot.reference else {
+            return None;
+        };
+        let mut first = ReferenceSample::ZERO;
+        spline.sample(spline.start_t_s(), &mut first);
+        Some(first)
+    }
+
+    /// Hands `slot` to the RT thread, keeping a copy of its spline to splice onto later.
+    fn hand_over(
+        &mut self,
+        mut slot: Box<ReferenceSlot>,
+        handover: Handover,
+        ends: &mut GatewayEnds,
+    ) -> Result<(), (u32, String)> {
+        slot.handover = handover;
+        let id = slot.trajectory_id;
+        let copy = match &slot.reference {
+            Reference::Spline(spline) => Some(spline.clone()),
+            _ => None,
+        };
+        if let Err(rtrb::PushError::Full(slot)) = ends.slots_in.push(slot) {
+            ends.idle_slots.push(slot);
+            return Err((
+                REJECT_BUSY,
+                "the RT thread did not take the trajectory, retry".into(),
+            ));
+        }
+        if let Some(copy) = copy {
+            self.mirrors.retain(|(mirror_id, _)| *mirror_id != id);
+            self.mirrors.push((id, copy));
+        }
+        Ok(())
+    }
+
+    fn mirror(&self, id: u32) -> Option<&JointSpline> {
+        self.mirrors
+            .iter()
+            .rev()
+            .find(|(mirror_id, _)| *mirror_id == id)
+            .map(|(_, spline)| spline)
+    }
+
+    /// `UploadCommit`, by state and flags (see `upload`'s `UPLOAD_FLAG_*`).
+    fn commit(
+        &mut self,
+        request: &ClientRequest,
+        ends: &mut GatewayEnds,
+        state: u32,
+    ) -> Result<String, (u32, String)> {
+        let flags = request.flags;
+        let queue = flags & UPLOAD_FLAG_QUEUE != 0;
+        let splice = flags & UPLOAD_FLAG_SPLICE != 0;
+        let unknown = flags & !(UPLOAD_FLAG_QUEUE | UPLOAD_FLAG_SPLICE);
+        if unknown != 0 || (queue && splice) {
+            self.upload.discard();
+            return Err((
+                REJECT_INVALID_ARGUMENT,
+                format!("commit flags {flags:#x}: expected 0, 1 (queue) or 2 (splice), not both"),
+            ));
+        }
+        let id = request.trajectory_id;
+        let streaming = self.last.flags & TELEMETRY_FLAG_STREAMING != 0;
+        let hold = self.last.q_des_rad;
+        match state {
+            STATE_READY => {
+                let slot =
+                    self.upload
+                        .commit(request, CommitBase::AtRest(hold), &mut ends.idle_slots)?;
+                let n_points = slot.n_points;
+                if queue || splice {
+                    self.hand_over(slot, Handover::Start, ends)?;
+                    self.push(ends, RtCommand::Request(Request::Start))?;
+                    Ok(format!(
+                        "trajectory {id} ({n_points} points) valid; nothing running, started"
+                    ))
+                } else {
+                    self.upload.keep_committed(slot, &mut ends.idle_slots);
+                    Ok(format!(
+                        "trajectory {id} ({n_points} points) valid and committed; start it"
+                    ))
+                }
+            }
+            STATE_RUNNING if !streaming => {
+                let base_id = self.last.trajectory_id;
+                let Some(current) = self.mirror(base_id).cloned() else {
+                    self.upload.discard();
+                    return Err((
+                        REJECT_INVALID_STATE,
+                        format!(
+                            "trajectory {base_id} runs but was not uploaded (--trajectory): \
+                             stop it or wait until it ends"
+                        ),
+                    ));
+                };
+                if splice {
+                    let now_t_s = self.last.trajectory_time_s;
+                    let timing = SpliceTiming {
+                        now_t_s,
+                        at_t_s: now_t_s + self.splice_lead_s.max(self.period_s),
+                        cycle_s: self.period_s,
+                    };
+                    let slot = self.upload.commit(
+                        request,
+                        CommitBase::Splice(&current, timing),
+                        &mut ends.idle_slots,
+                    )?;
+                    let handover = Handover::Splice {
+                        base_id,
+                        at_t_s: timing.at_t_s,
+                    };
+                    self.hand_over(slot, handover, ends)?;
+                    Ok(format!(
+                        "trajectory {id} spliced onto {base_id} at its t = {:.3} s",
+                        timing.at_t_s
+                    ))
+                } else {
+                    let end = current.end_state();
+                    let slot = self.upload.commit(
+                        request,
+                        CommitBase::After(end),
+                        &mut ends.idle_slots,
+                    )?;
+                    if queue {
+                        self.hand_over(slot, Handover::Queue { base_id }, ends)?;
+                        Ok(format!(
+                            "trajectory {id} queued: starts when {base_id} ends at its t = {:.3} s",
+                            current.end_t_s()
+                        ))
+                    } else {
+                        self.upload.keep_committed(slot, &mut ends.idle_slots);
+                        Ok(format!(
+                            "trajectory {id} valid and committed (from the end of {base_id}); \
+                             start it when {base_id} has ended, or commit with the queue or \
+                             splice flag"
+                        ))
+                    }
+                }
+            }
+            _ => {
+                self.upload.discard();
+                Err((
+                    REJECT_INVALID_STATE,
+                    format!(
+                        "commit is not allowed in state {}{}; wait for ready",
+                        state_name(state),
+                        if streaming { " (streaming)" } else { "" }
+                    ),
+                ))
+            }
+        }
+    }
+
+    /// `StreamSetpoint`: checks the setpoints and queues them for the RT thread.
+    fn stream_setpoint(
+        &mut self,
+        request: &ClientRequest,
+        ends: &mut GatewayEnds,
+        state: u32,
+    ) -> Result<String, (u32, String)> {
+        let streaming = self.last.flags & TELEMETRY_FLAG_STREAMING != 0;
+        match state {
+            STATE_READY => {}
+            STATE_RUNNING if streaming => {}
+            _ => {
+                return Err((
+                    REJECT_INVALID_STATE,
+                    format!(
+                        "stream setpoints are not allowed in state {}{}",
+                        state_name(state),
+                        if state == STATE_RUNNING {
+                            " (a trajectory runs; stop it first)"
+                        } else {
+                            ""
+                        }
+                    ),
+                ));
+            }
+        }
+        if usize::from(request.header.n_joints) != self.n_joints {
+            return Err((
+                REJECT_INVALID_ARGUMENT,
+                format!(
+                    "the setpoint has {} joints, the daemon drives {}",
+                    request.header.n_joints, self.n_joints
+                ),
+            ));
+        }
+        let points = request.valid_points();
+        if points.is_empty() {
+            return Err((
+                REJECT_INVALID_ARGUMENT,
+                "n_points is 0: send one setpoint (or several in time order)".into(),
+            ));
+        }
+        // In Ready a new stream begins, unless its first setpoints are still on their way to
+        // the RT thread (sent moments ago); a stream that starved and stopped is over.
+        let recent = self
+            .stream_sent_at
+            .is_some_and(|sent| sent.elapsed() < Duration::from_millis(50));
+        let mut previous = if state == STATE_RUNNING || recent {
+            self.stream_last
+        } else {
+            None
+        };
+        let limits = *self.upload.spline_limits();
+        let names = self.upload.joint_names();
+        for (point_idx, point) in points.iter().enumerate() {
+            let has_velocity = point.flags & POINT_FLAG_HAS_VELOCITY != 0;
+            for joint in 0..self.n_joints {
+                let name = names.get(joint).map(String::as_str).unwrap_or("?");
+                let q = point.q_rad[joint];
+                let qd = point.qd_rad_s[joint];
+                if !point.t_s.is_finite() || !q.is_finite() || (has_velocity && !qd.is_finite()) {
+                    return Err((
+                        REJECT_INVALID_TRAJECTORY,
+                        format!("setpoint {point_idx}, joint {name}: not a finite number"),
+                    ));
+                }
+                let (lower, upper) = (limits.q_min_rad[joint], limits.q_max_rad[joint]);
+                if q < lower || q > upper {
+                    return Err((
+                        REJECT_INVALID_TRAJECTORY,
+                        format!(
+                            "setpoint {point_idx}, joint {name}: position {q} rad outside [{lower}, {upper}] rad"
+                        ),
+                    ));
+                }
+                let qd_max = limits.qd_max_rad_s[joint];
+                if has_velocity && qd.abs() > qd_max {
+                    return Err((
+                        REJECT_INVALID_TRAJECTORY,
+                        format!(
+                            "setpoint {point_idx}, joint {name}: velocity {qd} rad/s exceeds limit {qd_max} rad/s"
+                        ),
+                    ));
+                }
+                match previous {
+                    Some(before) => {
+                        let dt = point.t_s - before.t_s;
+                        if !(dt > 0.0) {
+                            return Err((
+                                REJECT_INVALID_TRAJECTORY,
+                                format!(
+                                    "setpoint {point_idx}: time {} s is not after the previous setpoint's {} s",
+                                    point.t_s, before.t_s
+                                ),
+                            ));
+                        }
+                        let speed = (q - before.q_rad[joint]).abs() / dt;
+                        if speed > qd_max {
+                            return Err((
+                                REJECT_INVALID_TRAJECTORY,
+                                format!(
+                                    "setpoint {point_idx}, joint {name}: moving {speed} rad/s from the previous setpoint exceeds limit {qd_max} rad/s"
+                                ),
+                            ));
+                        }
+                    }
+                    None => {
+                        let distance = (q - self.last.q_des_rad[joint]).abs();
+                        if !(distance <= limits.start_tolerance_rad) {
+                            return Err((
+                                REJECT_INVALID_TRAJECTORY,
+                                format!(
+                                    "setpoint {point_idx}, joint {name}: the first setpoint of a stream is {distance} rad from the held position, at most {} rad allowed",
+                                    limits.start_tolerance_rad
+                                ),
+                            ));
+                        }
+                    }
+                }
+            }
+            let stream_point = StreamPoint {
+                t_s: point.t_s,
+                q_rad: point.q_rad,
+                qd_rad_s: if has_velocity {
+                    point.qd_rad_s
+                } else {
+                    [0.0; MAX_JOINTS]
+                },
+                has_velocity,
+            };
+            self.push(ends, RtCommand::Setpoint(stream_point))?;
+            self.stream_last = Some(stream_point);
+            self.stream_sent_at = Some(std::time::Instant::now());
+            previous = Some(stream_point);
+        }
+        Ok(String::new())
     }
 
     fn merge_params(&self, request: &ClientRequest) -> Result<ControllerConfig, (u32, String)> {

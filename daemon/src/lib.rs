@@ -14,6 +14,7 @@ pub mod gateway;
 pub mod ring;
 pub mod rt_loop;
 pub mod scenario;
+pub mod stream;
 pub mod supervisor;
 pub mod sys;
 pub mod upload;

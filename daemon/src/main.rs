@@ -88,11 +88,6 @@ fn main() {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .init();
-    // Before any other iceoryx2 call: join the tdcim domain (root path, prefix).
-    if let Err(error) = tdcim_shm_types::setup_domain() {
-        eprintln!("tdcimd: error: {error}");
-        std::process::exit(1);
-    }
     let result = match &cli.command {
         Some(Command::CheckConfig { file }) => check_config(file),
         Some(Command::Doctor { json, config }) => {
@@ -179,6 +174,37 @@ fn log_event(event: &Event) {
         } => info!(cycle, "running trajectory {trajectory_id}"),
         Event::SensorMissStreak { cycle } => warn!(cycle, "sensor frame missed its deadline"),
         Event::LoopEnded { cycle } => info!(cycle, "loop ended: torque off"),
+        Event::QueueStarted {
+            cycle,
+            trajectory_id,
+        } => info!(cycle, "queued trajectory {trajectory_id} took over"),
+        Event::Spliced {
+            cycle,
+            trajectory_id,
+            at_t_s,
+        } => info!(
+            cycle,
+            "trajectory {trajectory_id} spliced in at t = {at_t_s:.3} s"
+        ),
+        Event::HandoverDropped {
+            cycle,
+            trajectory_id,
+        } => warn!(
+            cycle,
+            "trajectory {trajectory_id} dropped: its queue or splice no longer applies (the \
+             motion it followed ended or changed, or the junction had passed); the running \
+             motion is untouched"
+        ),
+        Event::StreamStarted { cycle } => info!(cycle, "setpoint stream started"),
+        Event::StreamStarved { cycle, starved_s } => warn!(
+            cycle,
+            "setpoint stream starved ({:.0} ms without a setpoint to play): decelerating to hold",
+            starved_s * 1e3
+        ),
+        Event::StreamOverflow { cycle } => warn!(
+            cycle,
+            "stream setpoint dropped: buffer full (the client runs too far ahead)"
+        ),
     }
 }
 
@@ -265,6 +291,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
             trajectory_id: CLI_TRAJECTORY_ID,
             n_points: 0,
             reference: Reference::Scenario(scenario.trajectory),
+            handover: ring::Handover::Start,
         }));
         info!(
             "trajectory from {} ({} s), controller {} with the scenario's gains",
@@ -288,6 +315,15 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         n_joints,
         stop_time_s: config.trajectory.stop_time_s,
     };
+    let mut motion = rt_loop::MotionSettings {
+        stream_delay_s: config.trajectory.stream_delay_s,
+        stream_timeout_s: config.trajectory.stream_timeout_s,
+        ..rt_loop::MotionSettings::default()
+    };
+    for (joint_idx, joint) in config.joints.iter().enumerate() {
+        motion.stop_limits.qdd_max_rad_s2[joint_idx] = joint.acceleration_limit_rad_s2;
+        motion.stop_limits.jerk_max_rad_s3[joint_idx] = joint.jerk_limit_rad_s3;
+    }
     let autostart = initial.is_some() && !cli.no_autostart;
     let (setup_tx, setup_rx) = std::sync::mpsc::channel::<Result<Vec<String>, String>>();
     let rt_status = Arc::clone(&status);
@@ -323,7 +359,10 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
                 initial,
                 autostart,
             ) {
-                Ok(rt_loop) => rt_loop,
+                Ok(mut rt_loop) => {
+                    rt_loop.set_motion(motion);
+                    rt_loop
+                }
                 Err(error) => {
                     let _ = setup_tx.send(Err(error.to_string()));
                     return None;
@@ -369,10 +408,17 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
                     .iter()
                     .map(|joint| joint.velocity_limit_rad_s)
                     .collect(),
+                acceleration_rad_s2: config
+                    .joints
+                    .iter()
+                    .map(|joint| joint.acceleration_limit_rad_s2)
+                    .collect(),
                 start_tolerance_rad: config.trajectory.start_tolerance_rad,
             },
             config.trajectory.max_points,
         ),
+        splice_lead_s: config.trajectory.splice_lead_s,
+        period_s: config.period().as_secs_f64(),
     };
     let gateway_status = Arc::clone(&status);
     let gateway_thread = std::thread::Builder::new()

@@ -6,10 +6,12 @@
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 
 use rtrb::{Consumer, Producer, RingBuffer};
+use tdcim_control::spline::JointSpline;
 use tdcim_control::trajectory::Trajectory;
 use tdcim_control::{ControllerConfig, MAX_JOINTS};
 use tdcim_shm_types::TelemetryFrame;
 
+use crate::stream::StreamPoint;
 use crate::supervisor::{Request, State, Transition};
 
 /// One cycle's telemetry, as the RT thread queues it for the gateway.
@@ -71,6 +73,47 @@ pub enum Event {
         /// Cycle number.
         cycle: u64,
     },
+    /// A queued trajectory took over at the end of the running one.
+    QueueStarted {
+        /// Cycle number.
+        cycle: u64,
+        /// Id of the trajectory that now runs.
+        trajectory_id: u32,
+    },
+    /// A spliced trajectory took over (C2 junction).
+    Spliced {
+        /// Cycle number.
+        cycle: u64,
+        /// Id of the trajectory that now runs.
+        trajectory_id: u32,
+        /// Junction, in the previous trajectory's time (s).
+        at_t_s: f64,
+    },
+    /// A splice or queue hand-over arrived too late or onto another trajectory; dropped, the
+    /// running motion is untouched.
+    HandoverDropped {
+        /// Cycle number.
+        cycle: u64,
+        /// Id of the dropped trajectory.
+        trajectory_id: u32,
+    },
+    /// Streaming began (the first setpoint was taken in Ready).
+    StreamStarted {
+        /// Cycle number.
+        cycle: u64,
+    },
+    /// The setpoint stream starved past `stream_timeout_s`: decelerating to hold.
+    StreamStarved {
+        /// Cycle number.
+        cycle: u64,
+        /// Time since the newest setpoint's play-out instant (s).
+        starved_s: f64,
+    },
+    /// Setpoints were dropped because the stream buffer was full (client ahead of time).
+    StreamOverflow {
+        /// Cycle number.
+        cycle: u64,
+    },
 }
 
 /// A command from the gateway (or the supervisor) to the RT thread. `SetParams` is large
@@ -83,6 +126,8 @@ pub enum RtCommand {
     Request(Request),
     /// New controller parameters (validated by the sender; applied bumplessly).
     SetParams(ControllerConfig),
+    /// A streamed setpoint (validated by the sender).
+    Setpoint(StreamPoint),
 }
 
 /// A reference the RT thread can follow; lives in a preallocated, boxed slot (so the size
@@ -94,6 +139,28 @@ pub enum Reference {
     Empty,
     /// A trajectory from a scenario file (`--trajectory`).
     Scenario(Trajectory),
+    /// An uploaded trajectory, filled in place by the gateway (its time runs from
+    /// `start_t_s()` to `end_t_s()`).
+    Spline(JointSpline),
+}
+
+/// How the RT thread takes over a slot it receives.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Handover {
+    /// Becomes the next trajectory; a `Start` request runs it.
+    Start,
+    /// Runs when the active trajectory `base_id` ends (at once if the loop is already Ready).
+    Queue {
+        /// The trajectory it follows.
+        base_id: u32,
+    },
+    /// Takes over from the active trajectory `base_id` when its clock reaches `at_t_s`.
+    Splice {
+        /// The trajectory it splices onto.
+        base_id: u32,
+        /// Junction, in the base trajectory's time (s).
+        at_t_s: f64,
+    },
 }
 
 /// A preallocated trajectory slot moved between gateway and RT thread.
@@ -105,6 +172,8 @@ pub struct ReferenceSlot {
     pub n_points: u32,
     /// The reference.
     pub reference: Reference,
+    /// How the RT thread takes it over.
+    pub handover: Handover,
 }
 
 impl ReferenceSlot {
@@ -114,6 +183,7 @@ impl ReferenceSlot {
             trajectory_id: 0,
             n_points: 0,
             reference: Reference::Empty,
+            handover: Handover::Start,
         }
     }
 
@@ -122,6 +192,15 @@ impl ReferenceSlot {
         match &self.reference {
             Reference::Empty => 0.0,
             Reference::Scenario(trajectory) => trajectory.duration_s(),
+            Reference::Spline(spline) => spline.duration_s(),
+        }
+    }
+
+    /// Time of the reference's first instant, s (the spline's first knot; else 0).
+    pub fn start_t_s(&self) -> f64 {
+        match &self.reference {
+            Reference::Spline(spline) => spline.start_t_s(),
+            _ => 0.0,
         }
     }
 }
@@ -200,9 +279,12 @@ impl Default for SharedStatus {
     }
 }
 
-/// Number of preallocated reference slots (one active in the RT thread, one being rebuilt in
-/// the gateway, one in flight).
-pub const N_REFERENCE_SLOTS: usize = 3;
+/// Number of preallocated reference slots (one active in the RT thread, one queued or
+/// spliced there, one committed in the gateway, one being filled).
+pub const N_REFERENCE_SLOTS: usize = 4;
+
+/// Capacity of the event ring (RT thread → supervisor), events.
+pub const EVENT_RING_CAPACITY: usize = 1024;
 
 /// The RT thread's ends of the rings.
 pub struct RtEnds {
@@ -244,7 +326,7 @@ pub fn build(
         }
     }
     while telemetry_rx.pop().is_ok() {}
-    let (events_tx, events_rx) = RingBuffer::new(1024);
+    let (events_tx, events_rx) = RingBuffer::new(EVENT_RING_CAPACITY);
     let (commands_tx, commands_rx) = RingBuffer::new(64);
     let (slots_in_tx, slots_in_rx) = RingBuffer::new(N_REFERENCE_SLOTS + 1);
     let (slots_out_tx, slots_out_rx) = RingBuffer::new(N_REFERENCE_SLOTS + 1);

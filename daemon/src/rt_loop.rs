@@ -11,18 +11,20 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
 use hdrhistogram::Histogram;
+use tdcim_control::spline::{JointSpline, Limits};
 use tdcim_control::trajectory::ReferenceSample;
 use tdcim_control::{Controller, ControllerConfig, MAX_JOINTS, Nanos, StepInput, StepOutput};
 use tdcim_shm_types::{
     COMMAND_FLAG_LOCKSTEP, CommandFrame, MODE_DISABLED, MODE_TORQUE, SensorFrame,
     TELEMETRY_FLAG_HOLDING, TELEMETRY_FLAG_LOCKSTEP, TELEMETRY_FLAG_OVERRUN,
-    TELEMETRY_FLAG_SENSOR_MISS, TelemetryFrame,
+    TELEMETRY_FLAG_SENSOR_MISS, TELEMETRY_FLAG_STREAMING, TelemetryFrame,
 };
 
 use crate::backend::PlantPorts;
 use crate::ring::{
-    Event, Reference, ReferenceSlot, RtCommand, RtEnds, SharedStatus, TelemetryRecord,
+    Event, Handover, Reference, ReferenceSlot, RtCommand, RtEnds, SharedStatus, TelemetryRecord,
 };
+use crate::stream::{StreamBuffer, StreamPoint, StreamStatus};
 use crate::supervisor::{CycleInput, Reason, Request, State, Supervisor, Transitions};
 use crate::sys;
 
@@ -46,6 +48,33 @@ pub struct LoopSettings {
     pub n_joints: usize,
     /// Duration of the controlled stop, s.
     pub stop_time_s: f64,
+}
+
+/// Motion settings of the loop beyond [`LoopSettings`]: the limits of the jerk-limited stop and
+/// the streaming play-out ([`RtLoop::set_motion`]; the defaults suit tests).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MotionSettings {
+    /// Acceleration and jerk limits of the controlled stop (`JointSpline::fill_stop`); its
+    /// duration is at least `LoopSettings::stop_time_s`.
+    pub stop_limits: Limits,
+    /// Streaming play-out delay, s.
+    pub stream_delay_s: f64,
+    /// Streaming: starved this long past the newest setpoint, s.
+    pub stream_timeout_s: f64,
+    /// A queued trajectory starts in Ready only if its first point is this close to the held
+    /// setpoint, rad.
+    pub queue_match_rad: f64,
+}
+
+impl Default for MotionSettings {
+    fn default() -> Self {
+        MotionSettings {
+            stop_limits: Limits::UNLIMITED,
+            stream_delay_s: 0.02,
+            stream_timeout_s: 0.1,
+            queue_match_rad: 1e-6,
+        }
+    }
 }
 
 /// Timing histograms of the loop, ns (preallocated; recording never allocates).
@@ -116,9 +145,18 @@ pub struct RtLoop {
     paused_ns: u64,
     trajectory_time_s: f64,
     trajectory_done: bool,
-    stop_param_s: f64,
-    stop_rate: f64,
+    motion: MotionSettings,
+    /// The running trajectory's time is `active_offset_s + elapsed`.
+    active_offset_s: f64,
+    queued: Option<Box<ReferenceSlot>>,
+    splice: Option<Box<ReferenceSlot>>,
+    stop_spline: JointSpline,
+    stop_elapsed_s: f64,
+    stop_duration_s: f64,
     stop_done: bool,
+    stream: StreamBuffer,
+    streaming: bool,
+    stream_starting: bool,
     next_deadline_ns: u64,
     totals: LoopTotals,
     histograms: LoopHistograms,
@@ -191,14 +229,41 @@ impl RtLoop {
             paused_ns: 0,
             trajectory_time_s: 0.0,
             trajectory_done: false,
-            stop_param_s: 0.0,
-            stop_rate: 1.0,
+            motion: MotionSettings::default(),
+            active_offset_s: 0.0,
+            queued: None,
+            splice: None,
+            stop_spline: JointSpline::with_capacity(2, settings.n_joints),
+            stop_elapsed_s: 0.0,
+            stop_duration_s: 0.0,
             stop_done: false,
+            stream: StreamBuffer::new(
+                settings.n_joints,
+                MotionSettings::default().stream_delay_s,
+                MotionSettings::default().stream_timeout_s,
+            ),
+            streaming: false,
+            stream_starting: false,
             next_deadline_ns: 0,
             totals: LoopTotals::default(),
             histograms: LoopHistograms::new().map_err(RtLoopError::Histogram)?,
             ended: false,
         })
+    }
+
+    /// Sets the stop limits and streaming play-out (before running; allocates nothing).
+    pub fn set_motion(&mut self, motion: MotionSettings) {
+        self.motion = motion;
+        self.stream = StreamBuffer::new(
+            self.settings.n_joints,
+            motion.stream_delay_s,
+            motion.stream_timeout_s,
+        );
+    }
+
+    /// Whether the loop is following a setpoint stream.
+    pub fn streaming(&self) -> bool {
+        self.streaming
     }
 
     /// The current state.
@@ -328,13 +393,125 @@ impl RtLoop {
                         self.emit(Event::Reconfigured { cycle });
                     }
                 }
+                RtCommand::Setpoint(point) => self.take_setpoint(&point),
             }
         }
         while let Ok(slot) = self.ends.slots_in.pop() {
-            if let Some(old) = self.next.replace(slot) {
-                self.give_back(old);
-            }
+            self.take_slot(slot);
         }
+    }
+
+    fn measurement_now_ns(&self) -> u64 {
+        if self.settings.lockstep {
+            self.sensor.sim_time_ns
+        } else {
+            self.sensor.monotonic_ns
+        }
+    }
+
+    fn take_setpoint(&mut self, point: &StreamPoint) {
+        let now_s = Nanos(self.measurement_now_ns()).as_secs_f64();
+        let cycle = self.totals.cycles;
+        match self.supervisor.state() {
+            State::Ready => {
+                if !self.stream_starting {
+                    self.stream.clear();
+                    self.stream_starting = true;
+                    self.pending_request = Some(Request::Start);
+                }
+                if !self.stream.push(point, now_s) {
+                    self.emit(Event::StreamOverflow { cycle });
+                }
+            }
+            State::Running if self.streaming => {
+                if !self.stream.push(point, now_s) {
+                    self.emit(Event::StreamOverflow { cycle });
+                }
+            }
+            // The gateway checked the state; a setpoint racing a state change is dropped.
+            _ => {}
+        }
+    }
+
+    fn drop_slot(&mut self, slot: Box<ReferenceSlot>) {
+        let cycle = self.totals.cycles;
+        let trajectory_id = slot.trajectory_id;
+        self.give_back(slot);
+        self.emit(Event::HandoverDropped {
+            cycle,
+            trajectory_id,
+        });
+    }
+
+    fn take_slot(&mut self, slot: Box<ReferenceSlot>) {
+        let state = self.supervisor.state();
+        let running = state == State::Running && !self.streaming && !self.stream_starting;
+        match slot.handover {
+            Handover::Start => {
+                if let Some(old) = self.next.replace(slot) {
+                    self.give_back(old);
+                }
+            }
+            Handover::Queue { base_id } if running && self.active.trajectory_id == base_id => {
+                if let Some(old) = self.queued.replace(slot) {
+                    self.drop_slot(old);
+                }
+            }
+            Handover::Queue { .. } if state == State::Ready && !self.stream_starting => {
+                // The trajectory it follows has ended already: start it now, if it begins
+                // where the loop holds.
+                let mut first = ReferenceSample::ZERO;
+                if let Reference::Spline(spline) = &slot.reference {
+                    spline.sample(spline.start_t_s(), &mut first);
+                }
+                let n = self.settings.n_joints;
+                let matches = (0..n).all(|joint| {
+                    (first.q_rad[joint] - self.hold.q_rad[joint]).abs()
+                        <= self.motion.queue_match_rad
+                });
+                if matches {
+                    if let Some(old) = self.next.replace(slot) {
+                        self.give_back(old);
+                    }
+                    self.pending_request = Some(Request::Start);
+                } else {
+                    self.drop_slot(slot);
+                }
+            }
+            Handover::Splice { base_id, at_t_s }
+                if running
+                    && self.active.trajectory_id == base_id
+                    && at_t_s > self.trajectory_time_s =>
+            {
+                if let Some(old) = self.splice.replace(slot) {
+                    self.drop_slot(old);
+                }
+            }
+            _ => self.drop_slot(slot),
+        }
+    }
+
+    /// Returns the queued and spliced slots (the motion they belonged to is over).
+    fn drop_pending_handovers(&mut self) {
+        if let Some(slot) = self.queued.take() {
+            self.give_back(slot);
+        }
+        if let Some(slot) = self.splice.take() {
+            self.give_back(slot);
+        }
+    }
+
+    /// Makes `slot` the active reference, its clock at `t_s` now (elapsed `elapsed_s`).
+    fn switch_active(&mut self, slot: Box<ReferenceSlot>, t_s: f64, elapsed_s: f64) {
+        let old = core::mem::replace(&mut self.active, slot);
+        self.give_back(old);
+        self.active_offset_s = t_s - elapsed_s;
+        self.status
+            .trajectory_id
+            .store(self.active.trajectory_id, Ordering::Relaxed);
+        self.status
+            .trajectory_points
+            .store(self.active.n_points, Ordering::Relaxed);
     }
 
     fn give_back(&mut self, slot: Box<ReferenceSlot>) {
@@ -365,6 +542,14 @@ impl RtLoop {
                     self.hold.qd_rad_s = [0.0; MAX_JOINTS];
                     self.hold.qdd_rad_s2 = [0.0; MAX_JOINTS];
                 }
+                (State::Running, _) if self.stream_starting => {
+                    self.stream_starting = false;
+                    self.streaming = true;
+                    self.trajectory_done = false;
+                    self.trajectory_time_s = 0.0;
+                    let cycle = self.totals.cycles;
+                    self.emit(Event::StreamStarted { cycle });
+                }
                 (State::Running, _) => {
                     if let Some(slot) = self.next.take() {
                         let old = core::mem::replace(&mut self.active, slot);
@@ -372,6 +557,7 @@ impl RtLoop {
                     }
                     self.trajectory_start_ns = measurement_ns;
                     self.paused_ns = 0;
+                    self.active_offset_s = self.active.start_t_s();
                     self.trajectory_done = false;
                     let cycle = self.totals.cycles;
                     let trajectory_id = self.active.trajectory_id;
@@ -387,11 +573,32 @@ impl RtLoop {
                     });
                 }
                 (State::Stopping, _) => {
-                    self.stop_param_s = self.trajectory_time_s;
-                    self.stop_rate = 1.0;
+                    // Jerk-limited deceleration to rest from the last reference.
+                    self.streaming = false;
+                    self.stream.clear();
+                    self.drop_pending_handovers();
+                    self.stop_elapsed_s = 0.0;
                     self.stop_done = false;
+                    self.stop_duration_s = self
+                        .stop_spline
+                        .fill_stop(
+                            &self.reference,
+                            &self.motion.stop_limits,
+                            self.settings.stop_time_s,
+                        )
+                        .unwrap_or(0.0);
                 }
-                (State::Fault, _) => self.controller.set_applied_torque(&[0.0; MAX_JOINTS]),
+                (State::Fault, _) => {
+                    self.streaming = false;
+                    self.stream.clear();
+                    self.drop_pending_handovers();
+                    self.controller.set_applied_torque(&[0.0; MAX_JOINTS]);
+                }
+                (State::Ready, _) => {
+                    self.streaming = false;
+                    self.stream.clear();
+                    self.drop_pending_handovers();
+                }
                 _ => {}
             }
         }
@@ -400,8 +607,56 @@ impl RtLoop {
     fn sample_active(&self, t_s: f64, out: &mut ReferenceSample) {
         match &self.active.reference {
             Reference::Scenario(trajectory) => trajectory.sample(t_s, out),
+            Reference::Spline(spline) => spline.sample(t_s, out),
             Reference::Empty => *out = self.hold,
         }
+    }
+
+    /// End of the active reference, in its own time (s).
+    fn active_end_t_s(&self) -> f64 {
+        self.active.start_t_s() + self.active.duration_s()
+    }
+
+    /// Switches to a pending splice or queued trajectory when the clock `t_s` reaches it;
+    /// returns the (possibly new) trajectory time.
+    fn take_handovers(&mut self, mut t_s: f64, elapsed_s: f64) -> f64 {
+        let cycle = self.totals.cycles;
+        let splice_at = match self.splice.as_ref().map(|slot| slot.handover) {
+            Some(Handover::Splice { at_t_s, .. }) => Some(at_t_s),
+            _ => None,
+        };
+        if let Some(at_t_s) = splice_at
+            && t_s >= at_t_s
+            && let Some(slot) = self.splice.take()
+        {
+            let new_t_s = slot.start_t_s() + (t_s - at_t_s);
+            self.switch_active(slot, new_t_s, elapsed_s);
+            t_s = new_t_s;
+            // A queue entry followed the replaced trajectory, not this one.
+            if let Some(queued) = self.queued.take() {
+                self.drop_slot(queued);
+            }
+            let trajectory_id = self.active.trajectory_id;
+            self.emit(Event::Spliced {
+                cycle,
+                trajectory_id,
+                at_t_s,
+            });
+        }
+        let end_t_s = self.active_end_t_s();
+        if t_s >= end_t_s
+            && let Some(slot) = self.queued.take()
+        {
+            let new_t_s = slot.start_t_s() + (t_s - end_t_s);
+            self.switch_active(slot, new_t_s, elapsed_s);
+            t_s = new_t_s;
+            let trajectory_id = self.active.trajectory_id;
+            self.emit(Event::QueueStarted {
+                cycle,
+                trajectory_id,
+            });
+        }
+        t_s
     }
 
     /// Computes this cycle's reference for the state; `dt_s` is the measured period.
@@ -415,36 +670,42 @@ impl RtLoop {
                     self.reference.qdd_rad_s2 = [0.0; MAX_JOINTS];
                     return;
                 }
+                if self.streaming {
+                    let now_s = Nanos(measurement_ns).as_secs_f64();
+                    let mut reference = ReferenceSample::ZERO;
+                    let status = self.stream.sample(now_s, &mut reference);
+                    self.reference = reference;
+                    if let StreamStatus::Starved(starved_s) = status {
+                        self.streaming = false;
+                        self.pending_request = Some(Request::Stop);
+                        let cycle = self.totals.cycles;
+                        self.emit(Event::StreamStarved { cycle, starved_s });
+                    }
+                    return;
+                }
                 let elapsed_ns = measurement_ns
                     .saturating_sub(self.trajectory_start_ns)
                     .saturating_sub(self.paused_ns);
-                let t_s = Nanos(elapsed_ns).as_secs_f64();
+                let elapsed_s = Nanos(elapsed_ns).as_secs_f64();
+                let t_s = self.take_handovers(self.active_offset_s + elapsed_s, elapsed_s);
                 self.trajectory_time_s = t_s;
                 let mut reference = ReferenceSample::ZERO;
                 self.sample_active(t_s, &mut reference);
                 self.reference = reference;
-                self.trajectory_done = t_s >= self.active.duration_s();
+                self.trajectory_done = t_s >= self.active_end_t_s();
             }
             State::Stopping => {
-                // Time scaling s' = rate, rate falling linearly to 0 over stop_time_s: the
-                // path is kept and the velocity goes smoothly to rest.
-                let dt_s = Nanos(dt_ns).as_secs_f64();
-                let rate_slope = -1.0 / self.settings.stop_time_s;
-                self.stop_rate = (self.stop_rate + rate_slope * dt_s).max(0.0);
-                self.stop_param_s += self.stop_rate * dt_s;
-                let mut reference = ReferenceSample::ZERO;
-                self.sample_active(self.stop_param_s, &mut reference);
-                let rate = self.stop_rate;
-                let accel_term = if rate > 0.0 { rate_slope } else { 0.0 };
-                for joint_idx in 0..self.settings.n_joints {
-                    let qd = reference.qd_rad_s[joint_idx];
-                    reference.qdd_rad_s2[joint_idx] =
-                        reference.qdd_rad_s2[joint_idx] * rate * rate + qd * accel_term;
-                    reference.qd_rad_s[joint_idx] = qd * rate;
+                // The minimum-jerk stop built at the transition, sampled on its own clock.
+                self.stop_elapsed_s += Nanos(dt_ns).as_secs_f64();
+                if self.stop_spline.is_empty() {
+                    self.reference.qd_rad_s = [0.0; MAX_JOINTS];
+                    self.reference.qdd_rad_s2 = [0.0; MAX_JOINTS];
+                } else {
+                    let mut reference = ReferenceSample::ZERO;
+                    self.stop_spline.sample(self.stop_elapsed_s, &mut reference);
+                    self.reference = reference;
                 }
-                self.reference = reference;
-                self.trajectory_time_s = self.stop_param_s;
-                self.stop_done = rate <= 0.0 || self.stop_param_s >= self.active.duration_s();
+                self.stop_done = self.stop_elapsed_s >= self.stop_duration_s;
             }
             _ => self.reference = self.hold,
         }
@@ -501,8 +762,9 @@ impl RtLoop {
                 .iter()
                 .all(|value| value.is_finite());
         let request = self.pending_request.take();
-        let trajectory_ready =
-            self.next.is_some() || !matches!(self.active.reference, Reference::Empty);
+        let trajectory_ready = self.next.is_some()
+            || self.stream_starting
+            || !matches!(self.active.reference, Reference::Empty);
         let input = CycleInput {
             sensor_fresh: fresh,
             sensor_header_ok: header_ok,
@@ -522,6 +784,11 @@ impl RtLoop {
         };
         self.on_transitions(&transitions, measurement_ns);
         self.emit_transitions(&transitions);
+        if self.stream_starting && self.supervisor.state() != State::Ready {
+            // The stream's Start was refused: forget it.
+            self.stream_starting = false;
+            self.stream.clear();
+        }
         if self.supervisor.state() != State::Running {
             self.trajectory_done = false;
         }
@@ -598,6 +865,9 @@ impl RtLoop {
         }
         if self.supervisor.holding() {
             flags |= TELEMETRY_FLAG_HOLDING;
+        }
+        if self.streaming {
+            flags |= TELEMETRY_FLAG_STREAMING;
         }
 
         let histograms = &mut self.histograms;

@@ -2,13 +2,36 @@
 //! `chunk_index` from 0) → `UploadCommit`, assembled in a staging buffer preallocated at start.
 //! Nothing reaches the RT thread before a successful commit; a new `UploadBegin` (or a client
 //! that vanishes mid-upload) simply discards the staging buffer.
+//!
+//! The commit fills an idle slot's preallocated [`JointSpline`] in place
+//! ([`JointSpline::fill`] / [`JointSpline::splice`]): finite numbers, increasing time,
+//! position, velocity and acceleration limits checked densely on the interpolated curve, and the
+//! first point within `trajectory.start_tolerance_rad` of where the motion will start (then
+//! replaced by that exact state, so the start is bumpless, or C2 for a queue or splice). A
+//! rejected commit returns the slot to the idle list: whatever runs is untouched.
+//!
+//! `ClientRequest::flags` of `UploadCommit` (defined here; the shm-types ABI has no names for
+//! them yet): [`UPLOAD_FLAG_QUEUE`] and [`UPLOAD_FLAG_SPLICE`].
 
+use tdcim_control::MAX_JOINTS;
+use tdcim_control::spline::{
+    FillOptions, Interpolation, JointSpline, Knot, Limits, SpliceTiming, Start,
+};
+use tdcim_control::trajectory::ReferenceSample;
 use tdcim_shm_types::{
-    ClientRequest, MAX_POINTS_PER_CHUNK, REJECT_CAPACITY, REJECT_INTERNAL, REJECT_INVALID_ARGUMENT,
-    REJECT_INVALID_TRAJECTORY, REJECT_UPLOAD_SEQUENCE, TrajPoint,
+    ClientRequest, MAX_POINTS_PER_CHUNK, POINT_FLAG_HAS_VELOCITY, REJECT_CAPACITY,
+    REJECT_INVALID_ARGUMENT, REJECT_INVALID_TRAJECTORY, REJECT_UPLOAD_SEQUENCE, TrajPoint,
 };
 
-use crate::ring::ReferenceSlot;
+use crate::ring::{Handover, Reference, ReferenceSlot};
+
+/// `UploadCommit` flag: while a trajectory runs, queue this one to start when it ends (its
+/// first point must match the running trajectory's last one); in Ready, start at once.
+pub const UPLOAD_FLAG_QUEUE: u32 = 1 << 0;
+/// `UploadCommit` flag: while a trajectory runs, splice this one onto it C2-continuously at
+/// `trajectory.splice_lead_s` ahead of its clock (its first point must be within tolerance of
+/// the running trajectory's position there); in Ready, start at once.
+pub const UPLOAD_FLAG_SPLICE: u32 = 1 << 1;
 
 /// Result of one upload step: an accept message, or a reject code and message.
 pub type UploadResult = Result<String, (u32, String)>;
@@ -22,6 +45,8 @@ pub struct UploadLimits {
     pub position_rad: Vec<[f64; 2]>,
     /// Velocity limit per joint, rad/s.
     pub velocity_rad_s: Vec<f64>,
+    /// Acceleration limit per joint, rad/s² (`inf`: none).
+    pub acceleration_rad_s2: Vec<f64>,
     /// Allowed distance of the first point from the measured position, rad.
     pub start_tolerance_rad: f64,
 }
@@ -29,10 +54,24 @@ pub struct UploadLimits {
 /// Staging state of uploads.
 pub struct Upload {
     limits: UploadLimits,
+    spline_limits: Limits,
     staging: Vec<TrajPoint>,
+    knots: Vec<Knot>,
     capacity: usize,
     in_progress: Option<InProgress>,
     committed: Option<(u32, u32)>,
+    committed_slot: Option<Box<ReferenceSlot>>,
+}
+
+/// Where the committed trajectory will start from.
+#[derive(Clone, Copy, Debug)]
+pub enum CommitBase<'a> {
+    /// The loop holds still at these positions (Ready).
+    AtRest([f64; MAX_JOINTS]),
+    /// The trajectory follows a reference in this state (the end of a running one: queue).
+    After(ReferenceSample),
+    /// Splice onto `spline` (a copy of the running trajectory) with this timing.
+    Splice(&'a JointSpline, SpliceTiming),
 }
 
 #[derive(Clone, Copy)]
@@ -45,13 +84,53 @@ struct InProgress {
 impl Upload {
     /// Preallocates room for `max_points` points.
     pub fn new(limits: UploadLimits, max_points: usize) -> Upload {
+        let mut spline_limits = Limits::UNLIMITED;
+        for joint_idx in 0..limits.joint_names.len().min(MAX_JOINTS) {
+            let [lower, upper] = limits
+                .position_rad
+                .get(joint_idx)
+                .copied()
+                .unwrap_or([f64::NEG_INFINITY, f64::INFINITY]);
+            spline_limits.q_min_rad[joint_idx] = lower;
+            spline_limits.q_max_rad[joint_idx] = upper;
+            spline_limits.qd_max_rad_s[joint_idx] = limits
+                .velocity_rad_s
+                .get(joint_idx)
+                .copied()
+                .unwrap_or(f64::INFINITY);
+            spline_limits.qdd_max_rad_s2[joint_idx] = limits
+                .acceleration_rad_s2
+                .get(joint_idx)
+                .copied()
+                .unwrap_or(f64::INFINITY);
+        }
+        spline_limits.start_tolerance_rad = limits.start_tolerance_rad;
         Upload {
             limits,
+            spline_limits,
             staging: Vec::with_capacity(max_points),
+            knots: Vec::with_capacity(max_points),
             capacity: max_points,
             in_progress: None,
             committed: None,
+            committed_slot: None,
         }
+    }
+
+    /// Forgets an upload in progress (a commit refused before validation).
+    pub fn discard(&mut self) {
+        self.in_progress = None;
+        self.staging.clear();
+    }
+
+    /// Joint names, in order.
+    pub fn joint_names(&self) -> &[String] {
+        &self.limits.joint_names
+    }
+
+    /// The limits uploads are checked against (as the spline module takes them).
+    pub fn spline_limits(&self) -> &Limits {
+        &self.spline_limits
     }
 
     /// The committed trajectory's id and point count, if any.
@@ -59,9 +138,45 @@ impl Upload {
         self.committed
     }
 
-    /// The slot of the committed trajectory `trajectory_id`, if it is the committed one.
-    pub fn take_committed_slot(&mut self, _trajectory_id: u32) -> Option<Box<ReferenceSlot>> {
-        None
+    /// The slot of the committed trajectory `trajectory_id` (0: whichever is committed), if
+    /// it is the committed one.
+    pub fn take_committed_slot(&mut self, trajectory_id: u32) -> Option<Box<ReferenceSlot>> {
+        match &self.committed_slot {
+            Some(slot) if trajectory_id == 0 || slot.trajectory_id == trajectory_id => {
+                self.committed = None;
+                self.committed_slot.take()
+            }
+            _ => None,
+        }
+    }
+
+    /// Keeps `slot` as the committed trajectory (a Start runs it); a previous one goes back to
+    /// `idle_slots`.
+    pub fn keep_committed(
+        &mut self,
+        slot: Box<ReferenceSlot>,
+        idle_slots: &mut Vec<Box<ReferenceSlot>>,
+    ) {
+        self.committed = Some((slot.trajectory_id, slot.n_points));
+        if let Some(old) = self.committed_slot.replace(slot) {
+            idle_slots.push(old);
+        }
+    }
+
+    /// The committed slot, if any (read only).
+    pub fn committed_slot(&self) -> Option<&ReferenceSlot> {
+        self.committed_slot.as_deref()
+    }
+
+    /// Gives every idle slot a spline of the full capacity (in the gateway, never in the RT
+    /// thread).
+    pub fn prepare_slot(&self, slot: &mut ReferenceSlot) {
+        let n_joints = self.limits.joint_names.len();
+        let fits = matches!(&slot.reference, Reference::Spline(spline)
+            if spline.capacity() >= self.capacity && spline.n_joints() == n_joints);
+        if !fits {
+            slot.reference = Reference::Spline(JointSpline::with_capacity(self.capacity, n_joints));
+        }
     }
 
     /// `UploadBegin`.
@@ -154,14 +269,15 @@ impl Upload {
         ))
     }
 
-    /// `UploadCommit`: validates the whole staged trajectory and, if good, prepares a slot.
+    /// `UploadCommit`: checks the sequence, then fills an idle slot from the staged points,
+    /// starting from `base`. On success the slot (handover [`Handover::Start`]) is returned
+    /// for the caller to keep or hand over; on failure it goes back to `idle_slots`.
     pub fn commit(
         &mut self,
         request: &ClientRequest,
-        measured_q_rad: &[f64],
-        _ready: bool,
-        _idle_slots: &mut Vec<Box<ReferenceSlot>>,
-    ) -> UploadResult {
+        base: CommitBase<'_>,
+        idle_slots: &mut Vec<Box<ReferenceSlot>>,
+    ) -> Result<Box<ReferenceSlot>, (u32, String)> {
         let Some(progress) = self.in_progress.take() else {
             return Err((REJECT_UPLOAD_SEQUENCE, "no upload in progress".into()));
         };
@@ -169,72 +285,77 @@ impl Upload {
             || request.total_points != progress.total_points
             || self.staging.len() != progress.total_points as usize
         {
+            let staged = self.staging.len();
             self.staging.clear();
             return Err((
                 REJECT_UPLOAD_SEQUENCE,
                 format!(
-                    "commit of trajectory {} with {} points, but {} points of trajectory {} were staged",
-                    request.trajectory_id,
-                    request.total_points,
-                    self.staging.len(),
-                    progress.trajectory_id
+                    "commit of trajectory {} with {} points, but {staged} points of trajectory {} were staged",
+                    request.trajectory_id, request.total_points, progress.trajectory_id
                 ),
             ));
         }
-        let result = self.validate(measured_q_rad);
+        let Some(mut slot) = idle_slots.pop() else {
+            self.staging.clear();
+            return Err((
+                tdcim_shm_types::REJECT_BUSY,
+                "every trajectory slot is in use (running, queued and committed); retry later"
+                    .into(),
+            ));
+        };
+        self.prepare_slot(&mut slot);
+        self.knots.clear();
+        let mut any_velocity = false;
+        for point in &self.staging {
+            let has_velocity = point.flags & POINT_FLAG_HAS_VELOCITY != 0;
+            any_velocity |= has_velocity;
+            self.knots.push(Knot {
+                t_s: point.t_s,
+                q_rad: point.q_rad,
+                qd_rad_s: has_velocity.then_some(point.qd_rad_s),
+                qdd_rad_s2: None,
+            });
+        }
         self.staging.clear();
-        result?;
-        Err((
-            REJECT_INTERNAL,
-            "trajectory valid, but running uploaded trajectories needs tdcim-control's spline \
-             (not wired yet); use --trajectory"
-                .into(),
-        ))
-    }
-
-    fn validate(&self, measured_q_rad: &[f64]) -> Result<(), (u32, String)> {
-        let limits = &self.limits;
-        let n_joints = limits.joint_names.len();
-        let mut previous_t_s = f64::NEG_INFINITY;
-        for (point_idx, point) in self.staging.iter().enumerate() {
-            if !(point.t_s.is_finite() && point.t_s > previous_t_s) {
-                return Err((
-                    REJECT_INVALID_TRAJECTORY,
-                    format!(
-                        "point {point_idx}: time {} s is not after the previous point",
-                        point.t_s
-                    ),
-                ));
+        let options = FillOptions {
+            interpolation: if any_velocity {
+                Interpolation::Quintic
+            } else {
+                Interpolation::CubicAtRest
+            },
+            knot_joints: usize::from(request.header.n_joints),
+        };
+        let Reference::Spline(spline) = &mut slot.reference else {
+            idle_slots.push(slot);
+            return Err((
+                tdcim_shm_types::REJECT_INTERNAL,
+                "trajectory slot without a spline".into(),
+            ));
+        };
+        let limits = &self.spline_limits;
+        let result = match base {
+            CommitBase::AtRest(q_rad) => {
+                spline.fill(&self.knots, limits, &options, &Start::AtRest { q_rad })
             }
-            previous_t_s = point.t_s;
-            for joint_idx in 0..n_joints {
-                let name = &limits.joint_names[joint_idx];
-                let q = point.q_rad[joint_idx];
-                let [lower, upper] = limits.position_rad[joint_idx];
-                if !q.is_finite() || q < lower || q > upper {
-                    return Err((
-                        REJECT_INVALID_TRAJECTORY,
-                        format!(
-                            "point {point_idx}, joint {name}: position {q} rad outside [{lower}, {upper}] rad"
-                        ),
-                    ));
-                }
+            CommitBase::After(state) => {
+                spline.fill(&self.knots, limits, &options, &Start::State(state))
             }
+            CommitBase::Splice(current, timing) => {
+                spline.splice(current, timing, &self.knots, limits, &options)
+            }
+        };
+        if let Err(reject) = result {
+            let message = format!(
+                "trajectory {}: {}",
+                request.trajectory_id,
+                reject.named(&self.limits.joint_names)
+            );
+            idle_slots.push(slot);
+            return Err((REJECT_INVALID_TRAJECTORY, message));
         }
-        if let Some(first) = self.staging.first() {
-            for joint_idx in 0..n_joints {
-                let distance = (first.q_rad[joint_idx] - measured_q_rad[joint_idx]).abs();
-                if distance.is_nan() || distance > limits.start_tolerance_rad {
-                    return Err((
-                        REJECT_INVALID_TRAJECTORY,
-                        format!(
-                            "point 0, joint {}: {distance} rad from the measured position, at most {} rad allowed",
-                            limits.joint_names[joint_idx], limits.start_tolerance_rad
-                        ),
-                    ));
-                }
-            }
-        }
-        Ok(())
+        slot.trajectory_id = request.trajectory_id;
+        slot.n_points = request.total_points;
+        slot.handover = Handover::Start;
+        Ok(slot)
     }
 }

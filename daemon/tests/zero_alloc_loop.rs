@@ -1,6 +1,8 @@
 //! The RT loop with the real iceoryx2 backend makes 0 calls into the allocator and takes 0
 //! minor page faults over 10 000 cycles: one process, the loop in this thread (lockstep), a
 //! plant stub answering every command from a second thread. Only the loop's thread is counted.
+//! A second test runs the uploaded-trajectory path the same way: a spline reference, a splice
+//! taking over, the jerk-limited stop, then a setpoint stream that starves into a stop.
 
 #![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
 
@@ -11,12 +13,17 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
+use tdcim_control::spline::{
+    FillOptions, Interpolation, JointSpline, Knot, Limits, SpliceTiming, Start,
+};
 use tdcim_control::trajectory::{Trajectory, TrajectorySpec};
-use tdcim_control::{ControllerConfig, ControllerKind};
+use tdcim_control::{ControllerConfig, ControllerKind, MAX_JOINTS};
 use tdcim_shm_types::*;
 use tdcimd::backend::PlantPorts;
-use tdcimd::ring::{self, Reference, ReferenceSlot, SharedStatus};
+use tdcimd::ring::{self, Event, Handover, Reference, ReferenceSlot, RtCommand, SharedStatus};
 use tdcimd::rt_loop::{LoopSettings, RtLoop};
+use tdcimd::stream::StreamPoint;
+use tdcimd::supervisor::Request;
 use tdcimd::supervisor::State;
 use tdcimd::sys;
 
@@ -166,6 +173,7 @@ fn ten_thousand_cycles_without_allocation_or_page_fault() {
         trajectory_id: 1,
         n_points: 0,
         reference: Reference::Scenario(Trajectory::new(&spec, N_JOINTS).unwrap()),
+        handover: Handover::Start,
     });
     let mut config = ControllerConfig::new(ControllerKind::Tdcim, &[0.03, 0.006]);
     config.tde_cutoff_hz = Some(200.0);
@@ -213,6 +221,199 @@ fn ten_thousand_cycles_without_allocation_or_page_fault() {
     assert_eq!(totals.cycles, 11_000);
     assert_eq!(totals.sensor_misses, 0);
     assert_eq!(rt_loop.state(), State::Running);
+    assert_eq!(n_allocations, 0, "allocator calls inside the loop");
+    assert_eq!(
+        minor_after - minor_before,
+        0,
+        "minor page faults inside the loop"
+    );
+}
+
+/// Knots of a slow sine on both joints, `rate_hz` knots per second over `duration_s`.
+fn sine_knots(duration_s: f64, rate_hz: f64, phase: f64) -> Vec<Knot> {
+    let n = (duration_s * rate_hz) as usize + 1;
+    (0..n)
+        .map(|idx| {
+            let t_s = idx as f64 / rate_hz;
+            let mut q = [0.0; MAX_JOINTS];
+            q[0] = 0.1 * (0.5 * t_s + phase).sin();
+            q[1] = 0.05 * (0.7 * t_s + phase).sin();
+            Knot::new(t_s, q)
+        })
+        .collect()
+}
+
+#[test]
+fn spline_splice_stop_and_stream_without_allocation_or_page_fault() {
+    set_log_level(LogLevel::Error);
+    let instance = format!("zeroalloc-spline-{}", std::process::id());
+    let stop = Arc::new(AtomicBool::new(false));
+    let ready = Arc::new(AtomicBool::new(false));
+    let plant = {
+        let (instance, stop, ready) = (instance.clone(), Arc::clone(&stop), Arc::clone(&ready));
+        std::thread::spawn(move || plant_stub(instance, stop, ready))
+    };
+    while !ready.load(Ordering::Acquire) {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let cancel = AtomicBool::new(false);
+    let ports = PlantPorts::open(
+        &instance,
+        "zeroalloc-spline-rt",
+        Some(Duration::from_secs(10)),
+        &cancel,
+    )
+    .expect("open the stub's services");
+    let (rt_ends, mut gateway_ends, mut events, active) = ring::build(16_384);
+    let status = Arc::new(SharedStatus::new());
+
+    // Everything the gateway would do, done before the counted window: fill the splines.
+    let options = FillOptions {
+        interpolation: Interpolation::CubicAtRest,
+        knot_joints: N_JOINTS,
+    };
+    let mut base = JointSpline::with_capacity(2_000, N_JOINTS);
+    base.fill(
+        &sine_knots(20.0, 50.0, 0.0),
+        &Limits::UNLIMITED,
+        &options,
+        &Start::Unchecked,
+    )
+    .unwrap();
+    let mut spliced = JointSpline::with_capacity(2_000, N_JOINTS);
+    // Junction at t = 3 s of the base (the counted window starts near t = 1 s).
+    let timing = SpliceTiming {
+        now_t_s: 1.0,
+        at_t_s: 3.0,
+        cycle_s: 1e-3,
+    };
+    let mut knots = sine_knots(20.0, 50.0, 0.2);
+    let mut at_junction = tdcim_control::trajectory::ReferenceSample::ZERO;
+    base.sample(3.0, &mut at_junction);
+    knots[0].q_rad = at_junction.q_rad;
+    spliced
+        .splice(&base, timing, &knots, &Limits::UNLIMITED, &options)
+        .unwrap();
+    let initial = Box::new(ReferenceSlot {
+        trajectory_id: 1,
+        n_points: 1_001,
+        reference: Reference::Spline(base),
+        handover: Handover::Start,
+    });
+    let splice_slot = Box::new(ReferenceSlot {
+        trajectory_id: 2,
+        n_points: 1_001,
+        reference: Reference::Spline(spliced),
+        handover: Handover::Splice {
+            base_id: 1,
+            at_t_s: 3.0,
+        },
+    });
+
+    let config = ControllerConfig::new(ControllerKind::Tdcim, &[0.03, 0.006]);
+    let settings = LoopSettings {
+        period_ns: PERIOD_NS,
+        lockstep: true,
+        sensor_deadline_ns: 500_000,
+        lockstep_timeout_ns: 1_000_000_000,
+        sensor_timeout_cycles: 10,
+        n_joints: N_JOINTS,
+        stop_time_s: 0.5,
+    };
+    let mut rt_loop = RtLoop::new(
+        settings,
+        config,
+        ports,
+        rt_ends,
+        Arc::clone(&status),
+        active,
+        Some(initial),
+        true,
+    )
+    .unwrap();
+    sys::prefault_stack(256 * 1024);
+    // This thread plays the gateway too: its pushes would take the first-touch page faults
+    // of the command and event rings (in the daemon the gateway thread does). Cycle both rings
+    // once end to end before counting.
+    let n_events = tdcimd::ring::EVENT_RING_CAPACITY;
+    let mut n_pushed = 0;
+    while n_pushed < n_events {
+        while n_pushed < n_events
+            && gateway_ends
+                .commands
+                .push(RtCommand::SetParams(config))
+                .is_ok()
+        {
+            n_pushed += 1;
+        }
+        rt_loop.run_cycles(1);
+        while events.pop().is_ok() {}
+    }
+    rt_loop.run_cycles(1_000);
+    while events.pop().is_ok() {}
+    assert_eq!(rt_loop.state(), State::Running);
+
+    let mut setpoint = StreamPoint::ZERO;
+    let (minor_before, _) = sys::thread_page_faults();
+    ARMED.with(|armed| armed.set(true));
+    // Splice (junction at t = 3 s, about 2 000 cycles in).
+    let pushed_splice = gateway_ends.slots_in.push(splice_slot).is_ok();
+    rt_loop.run_cycles(3_000);
+    let spliced_running = rt_loop.state() == State::Running;
+    // Controlled stop (minimum-jerk, >= 0.5 s), then Ready.
+    let pushed_stop = gateway_ends
+        .commands
+        .push(RtCommand::Request(Request::Stop))
+        .is_ok();
+    rt_loop.run_cycles(1_000);
+    let stopped = rt_loop.state() == State::Ready;
+    // A 1 kHz setpoint stream for 1 s, then silence: starves, stops, Ready.
+    let mut streamed = true;
+    for idx in 0..1_000 {
+        setpoint.t_s = idx as f64 * 1e-3;
+        setpoint.q_rad[0] = 1e-4 * idx as f64;
+        streamed &= gateway_ends
+            .commands
+            .push(RtCommand::Setpoint(setpoint))
+            .is_ok();
+        rt_loop.run_cycles(1);
+    }
+    let was_streaming = rt_loop.streaming();
+    rt_loop.run_cycles(2_000);
+    ARMED.with(|armed| armed.set(false));
+    let (minor_after, _) = sys::thread_page_faults();
+    let n_allocations = N_ALLOCATIONS.load(Ordering::Relaxed);
+
+    stop.store(true, Ordering::Relaxed);
+    plant.join().unwrap();
+    let mut seen = Vec::new();
+    while let Ok(event) = events.pop() {
+        seen.push(event);
+    }
+    let spliced_event = seen.iter().any(|event| {
+        matches!(
+            event,
+            Event::Spliced {
+                trajectory_id: 2,
+                ..
+            }
+        )
+    });
+    let starved_event = seen
+        .iter()
+        .any(|event| matches!(event, Event::StreamStarved { .. }));
+    println!(
+        "{} cycles, {n_allocations} allocator calls, {} minor page faults, events {seen:?}",
+        rt_loop.totals().cycles,
+        minor_after - minor_before
+    );
+    assert!(pushed_splice && pushed_stop && streamed);
+    assert!(spliced_running, "still running after the splice");
+    assert!(spliced_event, "the splice took over");
+    assert!(stopped, "the stop came to rest");
+    assert!(was_streaming, "the stream was followed");
+    assert!(starved_event, "the stream starved");
+    assert_eq!(rt_loop.state(), State::Ready);
     assert_eq!(n_allocations, 0, "allocator calls inside the loop");
     assert_eq!(
         minor_after - minor_before,
