@@ -1,0 +1,478 @@
+//! Uploaded trajectories and streaming through the real processes (`tdcim-plant-sim serve` and
+//! `tdcimd`, talking iceoryx2; this test is the client): upload → start → complete with the
+//! offline errors, a rejected upload leaving the running motion untouched, a splice that is
+//! continuous in the telemetry, and a starving setpoint stream that decelerates smoothly to
+//! hold. Bounds are stated at each assertion; nothing here asserts wall-clock durations.
+
+#![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::client::Client;
+use iceoryx2::prelude::*;
+use nix::sys::signal::Signal;
+use tdcim_control::trajectory::ReferenceSample;
+use tdcim_shm_types::*;
+use tdcim_tests::{ChildGuard, Csv, TempDir, bin_dir, instance, wait_until, workspace_root};
+use tdcimd::scenario::ScenarioTrajectory;
+use tdcimd::upload::{UPLOAD_FLAG_QUEUE, UPLOAD_FLAG_SPLICE};
+
+const SCENARIO: &str = "scenarios/paper-scara-circle.toml";
+
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// A minimal command-channel client.
+struct Channel {
+    client: Client<ipc::Service, ClientRequest, (), ClientResponse, ()>,
+    _node: Node<ipc::Service>,
+    next_id: u32,
+}
+
+impl Channel {
+    fn connect(instance: &str) -> Channel {
+        set_log_level(LogLevel::Error);
+        let node = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .unwrap();
+        let name = service_name(instance, CONTROL_SERVICE).unwrap();
+        let name: ServiceName = name.as_str().try_into().unwrap();
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let service = loop {
+            match node
+                .service_builder(&name)
+                .request_response::<ClientRequest, ClientResponse>()
+                .open()
+            {
+                Ok(service) => break service,
+                Err(error) if Instant::now() > deadline => panic!("control service: {error:?}"),
+                Err(_) => std::thread::sleep(Duration::from_millis(50)),
+            }
+        };
+        let client = service.client_builder().create().unwrap();
+        Channel {
+            client,
+            _node: node,
+            next_id: 1,
+        }
+    }
+
+    fn call(&mut self, mut request: ClientRequest) -> ClientResponse {
+        self.next_id += 1;
+        request.request_id = self.next_id;
+        let pending = self.client.send_copy(request).unwrap();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        loop {
+            if let Some(response) = pending.receive().unwrap() {
+                return *response.payload();
+            }
+            assert!(Instant::now() < deadline, "no answer from tdcimd");
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+
+    fn status(&mut self) -> StatusReport {
+        self.call(ClientRequest::new(RequestKind::Status, 0, 0))
+            .status
+    }
+
+    fn wait_state(&mut self, state: u32, timeout: Duration) -> bool {
+        wait_until(timeout, || self.status().state == state)
+    }
+
+    /// Uploads `points` as trajectory `id` and commits with `flags`; the commit's response.
+    fn upload(&mut self, id: u32, points: &[TrajPoint], flags: u32) -> ClientResponse {
+        let n_joints = 2;
+        let mut begin = ClientRequest::new(RequestKind::UploadBegin, 0, n_joints);
+        begin.trajectory_id = id;
+        begin.total_points = points.len() as u32;
+        let response = self.call(begin);
+        assert!(response.is_accepted(), "begin: {}", response.message());
+        for (chunk_index, chunk) in points.chunks(MAX_POINTS_PER_CHUNK).enumerate() {
+            let mut request = ClientRequest::new(RequestKind::UploadChunk, 0, n_joints);
+            request.trajectory_id = id;
+            request.chunk_index = chunk_index as u32;
+            request.n_points = chunk.len() as u32;
+            request.points[..chunk.len()].copy_from_slice(chunk);
+            let response = self.call(request);
+            assert!(response.is_accepted(), "chunk: {}", response.message());
+        }
+        let mut commit = ClientRequest::new(RequestKind::UploadCommit, 0, n_joints);
+        commit.trajectory_id = id;
+        commit.total_points = points.len() as u32;
+        commit.flags = flags;
+        self.call(commit)
+    }
+
+    fn start(&mut self, id: u32) -> ClientResponse {
+        let mut start = ClientRequest::new(RequestKind::Start, 0, 0);
+        start.trajectory_id = id;
+        self.call(start)
+    }
+}
+
+fn point(t_s: f64, q: [f64; 2], qd: [f64; 2]) -> TrajPoint {
+    let mut point = TrajPoint::zeroed();
+    point.t_s = t_s;
+    point.q_rad[..2].copy_from_slice(&q);
+    point.qd_rad_s[..2].copy_from_slice(&qd);
+    point.flags = POINT_FLAG_HAS_VELOCITY;
+    point
+}
+
+/// The scenario's circle sampled at `rate_hz` with velocities (what `tdcim-client` uploads).
+fn circle_points(rate_hz: f64) -> Vec<TrajPoint> {
+    let scenario = ScenarioTrajectory::load(&workspace_root().join(SCENARIO)).unwrap();
+    let duration_s = scenario.trajectory.duration_s();
+    let n = (duration_s * rate_hz).round() as usize;
+    (0..=n)
+        .map(|idx| {
+            let t_s = (idx as f64 / rate_hz).min(duration_s);
+            let mut sample = ReferenceSample::ZERO;
+            scenario.trajectory.sample(t_s, &mut sample);
+            point(
+                t_s,
+                [sample.q_rad[0], sample.q_rad[1]],
+                [sample.qd_rad_s[0], sample.qd_rad_s[1]],
+            )
+        })
+        .collect()
+}
+
+/// Rest-to-rest quintic from `from` to `to` over `duration_s`, `rate_hz` knots.
+fn p2p_points(from: [f64; 2], to: [f64; 2], duration_s: f64, rate_hz: f64) -> Vec<TrajPoint> {
+    let n = (duration_s * rate_hz).round() as usize;
+    (0..=n)
+        .map(|idx| {
+            let s = idx as f64 / n as f64;
+            let shape = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
+            let rate = 30.0 * s * s * (1.0 - s) * (1.0 - s) / duration_s;
+            let q = [0, 1].map(|j| from[j] + (to[j] - from[j]) * shape);
+            let qd = [0, 1].map(|j| (to[j] - from[j]) * rate);
+            point(s * duration_s, q, qd)
+        })
+        .collect()
+}
+
+struct Pair {
+    plant: ChildGuard,
+    daemon: ChildGuard,
+    channel: Channel,
+    csv: std::path::PathBuf,
+}
+
+/// Plant and daemon (paper SCARA config, no --trajectory), ready; `extra` is appended to the
+/// config's `[trajectory]` table.
+fn start_pair(dir: &TempDir, test: &str, lockstep: bool, extra: &str) -> Pair {
+    let bin = bin_dir();
+    let instance = instance(test);
+    let text = std::fs::read_to_string(workspace_root().join("daemon/config/paper-scara.toml"))
+        .unwrap()
+        .replace("sensor_timeout_cycles = 10", "sensor_timeout_cycles = 100");
+    let config = dir.path().join("tdcimd.toml");
+    std::fs::write(&config, format!("{text}\n[trajectory]\n{extra}\n")).unwrap();
+    let csv = dir.path().join("daemon.csv");
+    let (config_text, csv_text) = (config.display().to_string(), csv.display().to_string());
+    let mut plant_args = vec!["serve", SCENARIO, "--instance", &instance];
+    let mut daemon_args = vec![
+        "--config",
+        &config_text,
+        "--instance",
+        &instance,
+        "--telemetry-csv",
+        &csv_text,
+    ];
+    if lockstep {
+        plant_args.push("--lockstep");
+        daemon_args.push("--lockstep");
+    }
+    let plant = ChildGuard::spawn(
+        "plant",
+        &bin.join("tdcim-plant-sim"),
+        &plant_args,
+        dir.path(),
+    );
+    let daemon = ChildGuard::spawn("daemon", &bin.join("tdcimd"), &daemon_args, dir.path());
+    let mut channel = Channel::connect(&instance);
+    assert!(
+        channel.wait_state(STATE_READY, Duration::from_secs(30)),
+        "daemon not ready:\n{}",
+        daemon.stderr()
+    );
+    Pair {
+        plant,
+        daemon,
+        channel,
+        csv,
+    }
+}
+
+fn finish(mut pair: Pair) -> (Csv, String) {
+    for guard in [&mut pair.daemon, &mut pair.plant] {
+        guard.signal(Signal::SIGTERM);
+        let status = guard.wait_timeout(Duration::from_secs(10));
+        assert!(
+            status.is_some_and(|status| status.success()),
+            "{} did not exit cleanly:\n{}",
+            guard.name(),
+            guard.stderr()
+        );
+    }
+    (Csv::read(&pair.csv), pair.daemon.stderr())
+}
+
+/// Indices of the rows in one of `states` that used a fresh sensor frame (a cycle without
+/// one runs no control step: its row repeats the previous measurement).
+fn rows_in(csv: &Csv, states: &[u32]) -> Vec<usize> {
+    let (state, flags) = (csv.column("state"), csv.column("flags"));
+    (0..csv.rows.len())
+        .filter(|&row| {
+            let fresh =
+                csv.rows[row][flags].parse::<u32>().unwrap_or(0) & TELEMETRY_FLAG_SENSOR_MISS == 0;
+            fresh && states.contains(&csv.rows[row][state].parse::<u32>().unwrap_or(0))
+        })
+        .collect()
+}
+
+fn running_rows(csv: &Csv) -> Vec<usize> {
+    rows_in(csv, &[STATE_RUNNING])
+}
+
+fn max_abs(values: impl Iterator<Item = f64>) -> f64 {
+    values.fold(0.0, |max, value| max.max(value.abs()))
+}
+
+/// Largest |second difference| of `q` over consecutive `rows`, divided by dt² (rad/s²): a
+/// position jump of d shows as d / dt², a velocity jump of v as v / dt.
+fn max_fd_acceleration(t: &[f64], q: &[f64], rows: &[usize]) -> f64 {
+    let mut worst: f64 = 0.0;
+    for window in rows.windows(3) {
+        let (a, k, b) = (window[0], window[1], window[2]);
+        let (dt0, dt1) = (t[k] - t[a], t[b] - t[k]);
+        if dt0 <= 0.0 || dt1 <= 0.0 {
+            continue;
+        }
+        let v0 = (q[k] - q[a]) / dt0;
+        let v1 = (q[b] - q[k]) / dt1;
+        worst = worst.max(((v1 - v0) / (0.5 * (dt0 + dt1))).abs());
+    }
+    worst
+}
+
+fn offline_errors(dir: &TempDir) -> [f64; 2] {
+    let out = dir.path().join("offline.csv");
+    let status = std::process::Command::new(bin_dir().join("tdcim-plant-sim"))
+        .current_dir(workspace_root())
+        .args(["offline", SCENARIO, "--controller", "tdcim", "--out"])
+        .arg(&out)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let csv = Csv::read(&out);
+    ["shoulder", "elbow"].map(|joint| max_abs(csv.floats(&format!("e_rad_{joint}")).into_iter()))
+}
+
+#[test]
+fn upload_start_completes_with_offline_errors_and_a_rejected_upload_changes_nothing() {
+    let _serial = serial();
+    let dir = TempDir::new("upload-start");
+    let mut pair = start_pair(&dir, "upload", true, "");
+    let circle = circle_points(100.0);
+    let response = pair.channel.upload(7, &circle, 0);
+    assert!(response.is_accepted(), "commit: {}", response.message());
+    let response = pair.channel.start(7);
+    assert!(response.is_accepted(), "start: {}", response.message());
+    assert!(
+        pair.channel
+            .wait_state(STATE_RUNNING, Duration::from_secs(10))
+    );
+    // While it runs: an invalid trajectory (a 10 rad/s step at point 3) with each flag; it is
+    // refused for whichever check fails first against that flag's start state (the start
+    // position, or the velocity limit), naming point and joint.
+    let mut bad = circle.clone();
+    for p in &mut bad[3..] {
+        p.q_rad[1] += 0.1;
+    }
+    for flags in [0, UPLOAD_FLAG_QUEUE, UPLOAD_FLAG_SPLICE] {
+        let response = pair.channel.upload(8, &bad, flags);
+        assert!(!response.is_accepted(), "the bad trajectory was accepted");
+        assert_eq!(response.reject_code, REJECT_INVALID_TRAJECTORY);
+        assert!(
+            response.message().contains("point ") && response.message().contains("joint "),
+            "message names point and joint: {}",
+            response.message()
+        );
+    }
+    assert!(
+        pair.channel
+            .wait_state(STATE_READY, Duration::from_secs(60))
+    );
+    let (csv, stderr) = finish(pair);
+    assert!(!stderr.contains("dropped"), "{stderr}");
+    let running = running_rows(&csv);
+    // The whole 4 s circle ran at 1 kHz, once, without interruption.
+    assert!(
+        (3_999..=4_002).contains(&running.len()),
+        "{} running cycles",
+        running.len()
+    );
+    assert_eq!(running.last().unwrap() - running[0] + 1, running.len());
+    // Errors match the offline run of the analytic circle within 25 % (+1e-5 rad): the upload
+    // is the circle sampled at 100 Hz, and the controller held the start beforehand.
+    let offline = offline_errors(&dir);
+    for (joint_idx, joint) in ["shoulder", "elbow"].iter().enumerate() {
+        let e = csv.floats(&format!("e_rad_{joint}"));
+        let daemon = max_abs(running.iter().map(|&row| e[row]));
+        println!(
+            "{joint}: max |e| {daemon:.3e} rad uploaded, {:.3e} offline",
+            offline[joint_idx]
+        );
+        assert!(
+            (daemon - offline[joint_idx]).abs() <= 0.25 * offline[joint_idx] + 1e-5,
+            "{joint}: {daemon} vs offline {}",
+            offline[joint_idx]
+        );
+    }
+}
+
+#[test]
+fn splice_is_continuous_in_position_and_velocity() {
+    let _serial = serial();
+    let dir = TempDir::new("splice");
+    // Lockstep runs far faster than real time: a 1 s lead covers the commit's wall time.
+    let mut pair = start_pair(&dir, "splice", true, "splice_lead_s = 1.0");
+    let circle = circle_points(100.0);
+    let q0 = [circle[0].q_rad[0], circle[0].q_rad[1]];
+    // Base: a slow 8 mrad move over 6 s; wherever the junction falls, the new trajectory's
+    // first point (4 mrad along) is within the 10 mrad start tolerance of it.
+    let base = p2p_points(q0, [q0[0] + 0.008, q0[1] - 0.008], 6.0, 50.0);
+    assert!(pair.channel.upload(1, &base, 0).is_accepted());
+    assert!(pair.channel.start(1).is_accepted());
+    assert!(
+        pair.channel
+            .wait_state(STATE_RUNNING, Duration::from_secs(10))
+    );
+    // Knots 0.5 s apart: the junction replaces the first one by the base's state there (up
+    // to 4 mrad away), and the first segment absorbs that difference smoothly.
+    let via = [q0[0] + 0.004, q0[1] - 0.004];
+    let next = p2p_points(via, [q0[0] - 0.1, q0[1] + 0.1], 2.0, 2.0);
+    let response = pair.channel.upload(2, &next, UPLOAD_FLAG_SPLICE);
+    assert!(response.is_accepted(), "splice: {}", response.message());
+    assert!(
+        pair.channel
+            .wait_state(STATE_READY, Duration::from_secs(60))
+    );
+    let (csv, stderr) = finish(pair);
+    assert!(stderr.contains("spliced in"), "no splice:\n{stderr}");
+    let running = running_rows(&csv);
+    let t = csv.floats("t_s");
+    for (joint_idx, joint) in ["shoulder", "elbow"].iter().enumerate() {
+        let q_des = csv.floats(&format!("q_des_rad_{joint}"));
+        let end = q_des[*running.last().unwrap()];
+        let goal = [q0[0] - 0.1, q0[1] + 0.1][joint_idx];
+        assert!(
+            (end - goal).abs() < 1e-9,
+            "{joint} ends at {end}, not {goal}"
+        );
+        // Both trajectories need at most ~0.15 rad/s²; a position jump of 1e-5 rad or a
+        // velocity jump of 5e-3 rad/s at the junction would show as >= 5 rad/s².
+        let worst = max_fd_acceleration(&t, &q_des, &running);
+        println!("{joint}: largest finite-difference |qdd_des| {worst:.3} rad/s^2");
+        assert!(worst < 1.0, "{joint}: discontinuity, |qdd| {worst} rad/s^2");
+    }
+}
+
+#[test]
+fn starving_stream_decelerates_smoothly_to_hold() {
+    let _serial = serial();
+    let dir = TempDir::new("stream");
+    let mut pair = start_pair(&dir, "stream", false, "stream_timeout_s = 0.1");
+    let status = pair.channel.status();
+    assert_eq!(status.state, STATE_READY);
+    // The daemon holds the plant's initial position, the circle's start (the first setpoint
+    // may be up to trajectory.start_tolerance_rad from the held position).
+    let start = circle_points(100.0)[0];
+    let q0 = [start.q_rad[0], start.q_rad[1]];
+    // 200 Hz setpoints for 1.5 s: accelerate over 0.5 s to 0.1 rad/s on the shoulder, then
+    // keep going; then the client falls silent while moving.
+    let rate_hz = 200.0;
+    let started = Instant::now();
+    let mut streaming_seen = false;
+    for idx in 0..300 {
+        let t_s = idx as f64 / rate_hz;
+        let ramp_s = 0.5;
+        let travel = if t_s < ramp_s {
+            0.1 * t_s * t_s / (2.0 * ramp_s)
+        } else {
+            0.1 * (t_s - ramp_s / 2.0)
+        };
+        let mut setpoint = ClientRequest::new(RequestKind::StreamSetpoint, 0, 2);
+        setpoint.n_points = 1;
+        setpoint.points[0].t_s = t_s;
+        setpoint.points[0].q_rad[0] = q0[0] + travel;
+        setpoint.points[0].q_rad[1] = q0[1];
+        let response = pair.channel.call(setpoint);
+        assert!(
+            response.is_accepted(),
+            "setpoint {idx}: {}",
+            response.message()
+        );
+        streaming_seen |= response.status.flags & TELEMETRY_FLAG_STREAMING != 0;
+        let due = started + Duration::from_secs_f64((idx + 1) as f64 / rate_hz);
+        std::thread::sleep(due.saturating_duration_since(Instant::now()));
+    }
+    assert!(
+        pair.channel
+            .wait_state(STATE_READY, Duration::from_secs(10))
+    );
+    let status = pair.channel.status();
+    assert_eq!(status.flags & TELEMETRY_FLAG_STREAMING, 0);
+    // Some cycles of hold after the stop.
+    std::thread::sleep(Duration::from_millis(300));
+    let (csv, stderr) = finish(pair);
+    assert!(streaming_seen, "the streaming flag was never set");
+    assert!(stderr.contains("stream starved"), "{stderr}");
+    let t = csv.floats("t_s");
+    let q_des = csv.floats("q_des_rad_shoulder");
+    assert!(
+        !rows_in(&csv, &[STATE_STOPPING]).is_empty(),
+        "no controlled stop"
+    );
+    // From the first streamed cycle (the step from the held position to the first setpoint,
+    // within the start tolerance, is before it) through the stop and the hold after it.
+    let first_stream = running_rows(&csv)[0];
+    let rows: Vec<usize> = rows_in(&csv, &[STATE_RUNNING, STATE_STOPPING, STATE_READY])
+        .into_iter()
+        .filter(|&row| row >= first_stream)
+        .collect();
+    let last = *rows.last().unwrap();
+    // Smooth throughout: the stream needs 0.2 rad/s², the stop from 0.1 rad/s over >= 0.5 s
+    // about 0.3 rad/s²; a velocity jump of 5e-3 rad/s in one cycle would show as >= 5 rad/s².
+    let worst = max_fd_acceleration(&t, &q_des, &rows);
+    println!("largest finite-difference |qdd_des| {worst:.3} rad/s^2 over the stream and stop");
+    assert!(worst < 2.0, "velocity jump: |qdd| {worst} rad/s^2");
+    // At rest after the stop: the held reference does not move.
+    let last_stop = *rows_in(&csv, &[STATE_STOPPING]).last().unwrap();
+    let held: Vec<usize> = rows
+        .iter()
+        .copied()
+        .filter(|&row| row > last_stop)
+        .collect();
+    assert!(held.len() > 10, "too few cycles after the stop");
+    let spread = held.iter().fold(0.0_f64, |acc, &row| {
+        acc.max((q_des[row] - q_des[last]).abs())
+    });
+    assert!(spread < 1e-9, "still moving after the stop: {spread} rad");
+    // ... and the stop ended at rest: the velocity of its last cycle is below 1e-3 rad/s.
+    let before = rows_in(&csv, &[STATE_STOPPING]);
+    let (a, b) = (before[before.len() - 2], before[before.len() - 1]);
+    let end_speed = ((q_des[b] - q_des[a]) / (t[b] - t[a])).abs();
+    assert!(end_speed < 1e-3, "the stop ended at {end_speed} rad/s");
+}
