@@ -660,7 +660,7 @@ impl ServerState {
                 match previous {
                     Some(before) => {
                         let dt = point.t_s - before.t_s;
-                        if !(dt > 0.0) {
+                        if dt.is_nan() || dt <= 0.0 {
                             return Err((
                                 REJECT_INVALID_TRAJECTORY,
                                 format!(
@@ -681,7 +681,7 @@ impl ServerState {
                     }
                     None => {
                         let distance = (q - self.last.q_des_rad[joint]).abs();
-                        if !(distance <= limits.start_tolerance_rad) {
+                        if distance.is_nan() || distance > limits.start_tolerance_rad {
                             return Err((
                                 REJECT_INVALID_TRAJECTORY,
                                 format!(

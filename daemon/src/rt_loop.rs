@@ -424,7 +424,8 @@ impl RtLoop {
                 }
             }
             State::Running if self.streaming => {
-                if !self.stream.push(point, now_s) {
+                let pushed = self.stream.push(point, now_s);
+                if !pushed {
                     self.emit(Event::StreamOverflow { cycle });
                 }
             }

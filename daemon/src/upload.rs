@@ -64,6 +64,9 @@ pub struct Upload {
 }
 
 /// Where the committed trajectory will start from.
+// `After` is much larger than the others; a `CommitBase` only lives briefly on the gateway's
+// stack.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug)]
 pub enum CommitBase<'a> {
     /// The loop holds still at these positions (Ready).
