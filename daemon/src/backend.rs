@@ -39,6 +39,9 @@ pub enum BackendError {
     /// Shutdown was requested while waiting.
     #[error("shutdown requested while waiting for the plant")]
     Cancelled,
+    /// The CAN backend could not start (socket, configuration, bring-up of a node).
+    #[error("{0}")]
+    Can(crate::can_backend::CanBackendError),
 }
 
 fn iox(what: &str, detail: impl core::fmt::Debug) -> BackendError {
@@ -162,5 +165,144 @@ impl PlantPorts {
         let sample = self.command.loan_uninit()?;
         sample.write_payload(*frame).send()?;
         Ok(())
+    }
+}
+
+/// What the RT loop needs from a plant backend, once per cycle and without allocating,
+/// blocking or logging: [`PlantPorts`] (iceoryx2) and [`crate::can_backend::CanBackend`]
+/// (SocketCAN CiA 402 drives) implement it.
+pub trait PlantIo {
+    /// Start of a cycle, right after the wake-up (CAN: close the last cycle, SYNC).
+    fn begin_cycle(&mut self, now_ns: u64) {
+        let _ = now_ns;
+    }
+    /// Copies a new sensor frame into `out` when one is available; never blocks.
+    fn poll_sensor(&mut self, out: &mut SensorFrame) -> bool;
+    /// Sends the cycle's command (errors are the backend's to count or report as faults).
+    fn send_command(&mut self, frame: &CommandFrame);
+    /// A fault the backend raised (sticky), for the monitors.
+    fn backend_fault(&self) -> Option<crate::monitors::BackendFault> {
+        None
+    }
+    /// The supervisor is in Fault: stop the drives now (CAN: quick stop); idempotent.
+    fn stop(&mut self) {}
+    /// The loop ended: torque off and release the drives (CAN: disable, pre-operational).
+    fn finish(&mut self) {}
+}
+
+impl PlantIo for PlantPorts {
+    #[inline]
+    fn poll_sensor(&mut self, out: &mut SensorFrame) -> bool {
+        matches!(self.poll_newest(out), Ok(true))
+    }
+
+    #[inline]
+    fn send_command(&mut self, frame: &CommandFrame) {
+        // A full or broken port loses this command; the plant's watchdog covers a dead daemon.
+        let _ = self.send(frame);
+    }
+}
+
+/// The backend the RT loop runs against (an enum, so the loop stays free of dynamic
+/// dispatch and generics).
+pub enum Plant {
+    /// iceoryx2 shared memory with `tdcim-plant-sim serve` or a bridge.
+    Iceoryx2(PlantPorts),
+    /// SocketCAN CiA 402 drives.
+    Can(Box<crate::can_backend::CanBackend>),
+}
+
+impl From<PlantPorts> for Plant {
+    fn from(ports: PlantPorts) -> Plant {
+        Plant::Iceoryx2(ports)
+    }
+}
+
+impl From<crate::can_backend::CanBackend> for Plant {
+    fn from(backend: crate::can_backend::CanBackend) -> Plant {
+        Plant::Can(Box::new(backend))
+    }
+}
+
+impl PlantIo for Plant {
+    #[inline]
+    fn begin_cycle(&mut self, now_ns: u64) {
+        match self {
+            Plant::Iceoryx2(ports) => ports.begin_cycle(now_ns),
+            Plant::Can(can) => can.begin_cycle(now_ns),
+        }
+    }
+    #[inline]
+    fn poll_sensor(&mut self, out: &mut SensorFrame) -> bool {
+        match self {
+            Plant::Iceoryx2(ports) => ports.poll_sensor(out),
+            Plant::Can(can) => can.poll_sensor(out),
+        }
+    }
+    #[inline]
+    fn send_command(&mut self, frame: &CommandFrame) {
+        match self {
+            Plant::Iceoryx2(ports) => ports.send_command(frame),
+            Plant::Can(can) => can.send_command(frame),
+        }
+    }
+    #[inline]
+    fn backend_fault(&self) -> Option<crate::monitors::BackendFault> {
+        match self {
+            Plant::Iceoryx2(ports) => ports.backend_fault(),
+            Plant::Can(can) => can.backend_fault(),
+        }
+    }
+    #[inline]
+    fn stop(&mut self) {
+        match self {
+            Plant::Iceoryx2(ports) => ports.stop(),
+            Plant::Can(can) => can.stop(),
+        }
+    }
+    #[inline]
+    fn finish(&mut self) {
+        match self {
+            Plant::Iceoryx2(ports) => ports.finish(),
+            Plant::Can(can) => can.finish(),
+        }
+    }
+}
+
+/// Opens the configured backend: the iceoryx2 ports (waiting for the plant), or the CAN
+/// socket followed by the bring-up of every drive to Operation enabled. Runs in the RT
+/// thread before its loop; `can_reporter` receives the CAN counters and faults.
+pub fn open_plant(
+    config: &crate::config::DaemonConfig,
+    node_name: &str,
+    cancel: &AtomicBool,
+    can_reporter: Option<crate::can_backend::CanReporter>,
+) -> Result<Plant, BackendError> {
+    use crate::can_backend::{CanBackend, CanBackendError, CanSettings};
+    match config.backend.kind {
+        crate::config::BackendKind::Iceoryx2 => {
+            let timeout = (config.backend.open_timeout_s > 0.0)
+                .then(|| Duration::from_secs_f64(config.backend.open_timeout_s));
+            PlantPorts::open(&config.backend.instance, node_name, timeout, cancel).map(Plant::from)
+        }
+        crate::config::BackendKind::Can => {
+            let settings = CanSettings::from_config(config).map_err(|(key, message)| {
+                BackendError::Can(CanBackendError::Config(format!("{key}: {message}")))
+            })?;
+            let mut backend =
+                CanBackend::open(&settings, can_reporter).map_err(BackendError::Can)?;
+            // SDO steps at one per period, plus the enable timeout and a margin.
+            let timeout = Duration::from_nanos(
+                settings.master.cycle_period_ns * 64
+                    + settings.master.enable_timeout_ns
+                    + settings.master.sdo_timeout_ns * 4,
+            )
+            .max(Duration::from_secs(2));
+            match backend.bring_up(settings.master.cycle_period_ns, timeout, cancel) {
+                Ok(()) => Ok(Plant::from(backend)),
+                Err(CanBackendError::Cancelled) => Err(BackendError::Cancelled),
+                Err(error) => Err(BackendError::Can(error)),
+            }
+        }
     }
 }

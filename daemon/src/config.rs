@@ -189,7 +189,7 @@ fn default_kp() -> f64 {
 pub enum BackendKind {
     /// Shared memory with `tdcim-plant-sim serve` (or a bridge speaking the same ABI).
     Iceoryx2,
-    /// SocketCAN CiA 402 drives (reserved; not implemented yet).
+    /// SocketCAN CiA 402 drives in cyclic synchronous torque mode (`docs/can.md`).
     Can,
 }
 
@@ -197,9 +197,41 @@ pub enum BackendKind {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BackendSection {
-    /// `"iceoryx2"` (`"can"` is reserved).
+    /// `"iceoryx2"` or `"can"`.
     #[serde(default = "default_backend")]
     pub kind: BackendKind,
+    /// CAN: the SocketCAN interface.
+    #[serde(default = "crate::can_backend::default_interface")]
+    pub interface: String,
+    /// CAN: node id of each joint's drive, in joint order.
+    #[serde(default)]
+    pub nodes: Vec<u8>,
+    /// CAN: bit rate of the bus, bit/s (for the bus-load check; the interface is set up
+    /// outside the daemon).
+    #[serde(default = "crate::can_backend::default_bitrate")]
+    pub bitrate: u32,
+    /// CAN: map a second TPDO with the velocity actual value (else velocity is the
+    /// difference of positions).
+    #[serde(default)]
+    pub velocity_tpdo: bool,
+    /// CAN: cycles in a row without a drive's TPDO that make a fault.
+    #[serde(default = "crate::can_backend::default_miss_limit")]
+    pub miss_limit: u32,
+    /// CAN: producer heartbeat of every drive, ms (0: off).
+    #[serde(default = "crate::can_backend::default_heartbeat_ms")]
+    pub heartbeat_ms: u16,
+    /// CAN: a drive's heartbeat missing this long is a fault, ms.
+    #[serde(default = "crate::can_backend::default_heartbeat_timeout_ms")]
+    pub heartbeat_timeout_ms: u32,
+    /// CAN: time for each bring-up SDO answer, ms.
+    #[serde(default = "crate::can_backend::default_sdo_timeout_ms")]
+    pub sdo_timeout_ms: u32,
+    /// CAN: time from NMT start until every drive is Operation enabled, ms.
+    #[serde(default = "crate::can_backend::default_enable_timeout_ms")]
+    pub enable_timeout_ms: u32,
+    /// CAN: `[[backend.axes]]`, the scaling of each joint's drive, in joint order.
+    #[serde(default)]
+    pub axes: Vec<crate::can_backend::CanAxisSection>,
     /// Service prefix: services are `<instance>/tdcim/...`; empty for the plain names.
     #[serde(default)]
     pub instance: String,
@@ -216,6 +248,16 @@ impl Default for BackendSection {
     fn default() -> Self {
         BackendSection {
             kind: default_backend(),
+            interface: crate::can_backend::default_interface(),
+            nodes: Vec::new(),
+            bitrate: crate::can_backend::default_bitrate(),
+            velocity_tpdo: false,
+            miss_limit: crate::can_backend::default_miss_limit(),
+            heartbeat_ms: crate::can_backend::default_heartbeat_ms(),
+            heartbeat_timeout_ms: crate::can_backend::default_heartbeat_timeout_ms(),
+            sdo_timeout_ms: crate::can_backend::default_sdo_timeout_ms(),
+            enable_timeout_ms: crate::can_backend::default_enable_timeout_ms(),
+            axes: Vec::new(),
             instance: String::new(),
             open_timeout_s: 0.0,
         }
@@ -475,10 +517,7 @@ impl DaemonConfig {
             return fail("joints / controller", error.to_string());
         }
         if self.backend.kind == BackendKind::Can {
-            return fail(
-                "backend.kind",
-                "\"can\" is reserved and not implemented yet, expected \"iceoryx2\"".into(),
-            );
+            crate::can_backend::CanSettings::from_config(self)?;
         }
         if let Err(error) = tdcim_shm_types::service_name(&self.backend.instance, "tdcim") {
             return fail("backend.instance", error.to_string());
@@ -675,7 +714,7 @@ mbar = 0.0058
             parse(&text)
                 .unwrap_err()
                 .to_string()
-                .contains("backend.kind")
+                .contains("backend.nodes")
         );
         let text = format!("[controller]\nkind = \"lqr\"\n{MINIMAL}");
         assert!(parse(&text).unwrap_err().to_string().contains("tdcim"));
@@ -683,7 +722,11 @@ mbar = 0.0058
 
     #[test]
     fn shipped_examples_load() {
-        for name in ["paper-scara.toml", "full-example.toml"] {
+        for name in [
+            "paper-scara.toml",
+            "full-example.toml",
+            "paper-scara-can.toml",
+        ] {
             let path = Path::new(env!("CARGO_MANIFEST_DIR"))
                 .join("config")
                 .join(name);

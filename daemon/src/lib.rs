@@ -8,6 +8,7 @@
 //! only the preallocated rings and atomics of [`ring`]. All `unsafe` lives in [`sys`].
 
 pub mod backend;
+pub mod can_backend;
 pub mod config;
 pub mod doctor;
 pub mod gateway;

@@ -102,8 +102,45 @@ fn main() {
     }
 }
 
+/// Logs the CAN backend's faults as they come and its counters every 2 s when they changed
+/// (and always with `last`).
+fn log_can(
+    monitor: &mut tdcimd::can_backend::CanMonitor,
+    logged: &mut (Instant, tdcimd::can_backend::CanCounters),
+    last: bool,
+) {
+    while let Some(fault) = monitor.pop_fault() {
+        error!("CAN fault: {fault}");
+    }
+    let counters = monitor.status.counters();
+    if last || (logged.0.elapsed() >= Duration::from_secs(2) && counters != logged.1) {
+        info!("CAN counters: {counters}");
+        *logged = (Instant::now(), counters);
+    }
+}
+
 fn check_config(path: &Path) -> anyhow::Result<()> {
     let config = DaemonConfig::load(path)?;
+    if config.backend.kind == tdcimd::config::BackendKind::Can {
+        let settings =
+            tdcimd::can_backend::CanSettings::from_config(&config).map_err(|(key, message)| {
+                anyhow::anyhow!("{}: key `{key}`: {message}", path.display())
+            })?;
+        match settings.bus_load() {
+            Ok(load) => println!(
+                "CAN bus load on {} ({} axes, velocity TPDO {}), budget {:.0} %:\n{load}",
+                settings.interface,
+                settings.axes.len(),
+                if settings.master.velocity_tpdo {
+                    "on"
+                } else {
+                    "off"
+                },
+                tdcim_can::busload::DEFAULT_LOAD_BUDGET * 100.0
+            ),
+            Err(message) => anyhow::bail!("{}: {message}", path.display()),
+        }
+    }
     println!(
         "{}: valid ({} joints: {}, {} Hz, controller {})",
         path.display(),
@@ -328,16 +365,26 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     let (setup_tx, setup_rx) = std::sync::mpsc::channel::<Result<Vec<String>, String>>();
     let rt_status = Arc::clone(&status);
     let rt_config = config.clone();
+    let (mut can_monitor, can_reporter) = match config.backend.kind {
+        tdcimd::config::BackendKind::Can => {
+            let (monitor, reporter) = tdcimd::can_backend::monitor_channel();
+            info!(
+                "CAN backend: {}, nodes {:?}: bring-up (NMT, SDO configuration, enable)",
+                config.backend.interface, config.backend.nodes
+            );
+            (Some(monitor), Some(reporter))
+        }
+        tdcimd::config::BackendKind::Iceoryx2 => (None, None),
+    };
+    let mut can_logged = (Instant::now(), tdcimd::can_backend::CanCounters::default());
     let rt_thread = std::thread::Builder::new()
         .name("tdcimd-rt".into())
         .spawn(move || -> Option<(LoopTotals, LoopHistograms)> {
-            let timeout = (rt_config.backend.open_timeout_s > 0.0)
-                .then(|| Duration::from_secs_f64(rt_config.backend.open_timeout_s));
-            let ports = match tdcimd::backend::PlantPorts::open(
-                &rt_config.backend.instance,
+            let ports = match tdcimd::backend::open_plant(
+                &rt_config,
                 "tdcimd-rt",
-                timeout,
                 &rt_status.shutdown,
+                can_reporter,
             ) {
                 Ok(ports) => ports,
                 Err(tdcimd::backend::BackendError::Cancelled) => {
@@ -486,6 +533,9 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         while let Ok(event) = events.pop() {
             log_event(&event);
         }
+        if let Some(monitor) = can_monitor.as_mut() {
+            log_can(monitor, &mut can_logged, false);
+        }
         let good_cycles = status.good_cycles.load(Ordering::Relaxed);
         if !ready_sent && good_cycles >= u64::from(config.cycle.ready_after_cycles) {
             ready_sent = true;
@@ -510,6 +560,9 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Stopping]);
     status.loop_ended.store(true, Ordering::Release);
     let rt_result = rt_thread.join();
+    if let Some(monitor) = can_monitor.as_mut() {
+        log_can(monitor, &mut can_logged, true);
+    }
     while let Ok(event) = events.pop() {
         log_event(&event);
     }

@@ -20,7 +20,7 @@ use tdcim_shm_types::{
     TELEMETRY_FLAG_SENSOR_MISS, TELEMETRY_FLAG_STREAMING, TelemetryFrame,
 };
 
-use crate::backend::PlantPorts;
+use crate::backend::{Plant, PlantIo};
 use crate::ring::{
     Event, Handover, Reference, ReferenceSlot, RtCommand, RtEnds, SharedStatus, TelemetryRecord,
 };
@@ -119,7 +119,7 @@ pub struct LoopTotals {
 /// The loop's whole state; everything is allocated in [`RtLoop::new`].
 pub struct RtLoop {
     settings: LoopSettings,
-    ports: PlantPorts,
+    ports: Plant,
     ends: RtEnds,
     status: Arc<SharedStatus>,
     controller: Controller,
@@ -181,7 +181,7 @@ impl RtLoop {
     pub fn new(
         settings: LoopSettings,
         controller_config: ControllerConfig,
-        ports: PlantPorts,
+        ports: impl Into<Plant>,
         ends: RtEnds,
         status: Arc<SharedStatus>,
         active: Box<ReferenceSlot>,
@@ -199,7 +199,7 @@ impl RtLoop {
         record.frame = TelemetryFrame::new(n_joints);
         Ok(RtLoop {
             settings,
-            ports,
+            ports: ports.into(),
             ends,
             status,
             controller,
@@ -341,7 +341,7 @@ impl RtLoop {
         };
         let mut n_spins: u32 = 0;
         loop {
-            if let Ok(true) = self.ports.poll_newest(&mut self.scratch) {
+            if self.ports.poll_sensor(&mut self.scratch) {
                 let frame = &self.scratch;
                 let new = frame.seq != self.last_sensor_seq
                     || frame.monotonic_ns != self.last_sensor_monotonic_ns;
@@ -732,6 +732,7 @@ impl RtLoop {
         };
         self.totals.cycles += 1;
         let cycle = self.totals.cycles;
+        self.ports.begin_cycle(wake_ns);
 
         let fresh = self.wait_sensor(wake_ns);
         let sensor_ns = sys::monotonic_ns();
@@ -840,6 +841,9 @@ impl RtLoop {
             self.command.mode = MODE_DISABLED;
             self.command.torque_nm = [0.0; MAX_JOINTS];
         }
+        if self.supervisor.state() == State::Fault {
+            self.ports.stop();
+        }
         let compute_done_ns = sys::monotonic_ns();
         if send && (fresh || self.command_seq > 0 || !lockstep) {
             self.command_seq += 1;
@@ -849,7 +853,7 @@ impl RtLoop {
             self.command.flags = if lockstep { COMMAND_FLAG_LOCKSTEP } else { 0 };
             self.command.joint_enable_mask = self.joint_enable_mask;
             self.command.sent_monotonic_ns = compute_done_ns;
-            let _ = self.ports.send(&self.command);
+            self.ports.send_command(&self.command);
         }
         let sent_ns = sys::monotonic_ns();
 
@@ -905,7 +909,8 @@ impl RtLoop {
             self.command_seq += 1;
             self.command.seq = self.command_seq;
             self.command.sent_monotonic_ns = sys::monotonic_ns();
-            let _ = self.ports.send(&self.command);
+            self.ports.send_command(&self.command);
+            self.ports.finish();
             self.ended = true;
             self.emit(Event::LoopEnded { cycle });
             self.status.loop_ended.store(true, Ordering::Release);
