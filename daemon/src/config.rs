@@ -48,6 +48,15 @@ pub struct DaemonConfig {
     /// `[trajectory]`: limits of uploaded trajectories and motion defaults.
     #[serde(default)]
     pub trajectory: TrajectorySection,
+    /// `[safety]`: monitor thresholds and fault reactions (see `docs/safety.md`).
+    #[serde(default)]
+    pub safety: crate::safety_config::SafetySection,
+    /// `[recorder]`: the flight recorder.
+    #[serde(default)]
+    pub recorder: crate::safety_config::RecorderSection,
+    /// `[health]`: TDC health warning thresholds.
+    #[serde(default)]
+    pub health: crate::safety_config::HealthSection,
 }
 
 /// `[loop]`.
@@ -626,6 +635,9 @@ impl DaemonConfig {
                 );
             }
         }
+        self.safety.validate(self.joints.len())?;
+        self.recorder.validate()?;
+        self.health.validate()?;
         Ok(())
     }
 

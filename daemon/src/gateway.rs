@@ -24,6 +24,7 @@ use crate::ring::{
 use crate::stream::StreamPoint;
 use crate::supervisor::{Request, State};
 use crate::upload::{CommitBase, UPLOAD_FLAG_QUEUE, UPLOAD_FLAG_SPLICE, Upload};
+use crate::{health, recorder};
 
 /// What the gateway needs to know.
 pub struct GatewaySettings {
@@ -47,6 +48,10 @@ pub struct GatewaySettings {
     pub splice_lead_s: f64,
     /// Control period, s.
     pub period_s: f64,
+    /// The flight recorder (`None`: off).
+    pub recorder: Option<recorder::RecorderSettings>,
+    /// TDC health indicators and their warning thresholds.
+    pub health: crate::safety_config::HealthSection,
 }
 
 fn iox_error(what: &str, error: impl core::fmt::Debug) -> anyhow::Error {
@@ -194,6 +199,14 @@ pub fn run(
         mirrors: Vec::new(),
         stream_last: None,
         stream_sent_at: None,
+        health: health::Health::new(n_joints, settings.period_s, &settings.health),
+        recorder: match settings.recorder {
+            Some(recorder_settings) => Some(
+                recorder::FlightRecorder::new(recorder_settings)
+                    .map_err(|e| anyhow::anyhow!("starting the flight recorder: {e}"))?,
+            ),
+            None => None,
+        },
     };
     for slot in ends.idle_slots.iter_mut() {
         server_state.upload.prepare_slot(slot);
@@ -212,7 +225,11 @@ pub fn run(
             {
                 csv_error = Some(error);
             }
+            server_state.observe(&record);
             n_moved += 1;
+        }
+        if let Some(recorder) = server_state.recorder.as_mut() {
+            recorder.poll();
         }
         while let Ok(slot) = ends.slots_out.pop() {
             let id = slot.trajectory_id;
@@ -238,6 +255,9 @@ pub fn run(
             std::thread::sleep(Duration::from_millis(1));
         }
     }
+    if let Some(recorder) = server_state.recorder.take() {
+        recorder.finish();
+    }
     if let Some(mut writer) = csv {
         writer.flush()?;
     }
@@ -262,6 +282,10 @@ struct ServerState {
     stream_last: Option<StreamPoint>,
     /// When it was sent to the RT thread.
     stream_sent_at: Option<std::time::Instant>,
+    /// TDC health indicators.
+    health: health::Health,
+    /// The flight recorder.
+    recorder: Option<recorder::FlightRecorder>,
 }
 
 /// Largest distance between a committed trajectory's first point and the held setpoint at
@@ -307,7 +331,34 @@ impl ServerState {
             Err((code, message)) => ClientResponse::rejected(request, n_joints, code, &message),
         };
         response.status = status_report(status, &self.upload);
+        if let Some(recorder) = &self.recorder {
+            response.status.set_recorder_path(recorder.last_path());
+        }
         response
+    }
+
+    /// Health indicators and the flight recorder take one telemetry record.
+    fn observe(&mut self, record: &TelemetryRecord) {
+        for warning in self.health.update(&record.frame).iter().flatten() {
+            tracing::warn!(
+                cycle = warning.cycle,
+                "TDC health: {} is {:.4}, above its warning threshold {}",
+                warning.what,
+                warning.value,
+                warning.threshold
+            );
+        }
+        if let Some(recorder) = self.recorder.as_mut() {
+            recorder.push(record, self.health.snapshot());
+        }
+    }
+
+    fn health_message(&self) -> String {
+        let health = self.health.snapshot();
+        format!(
+            "TDC health: TDE error RMS {:.4} Nm, saturation ratio {:.3}, chattering RMS {:.4} Nm",
+            health.tde_error_rms_nm, health.saturation_ratio, health.chatter_rms_nm
+        )
     }
 
     fn push(&self, ends: &mut GatewayEnds, command: RtCommand) -> Result<(), (u32, String)> {
@@ -341,7 +392,7 @@ impl ServerState {
             }
         };
         match kind {
-            RequestKind::Status => Ok(String::new()),
+            RequestKind::Status => Ok(self.health_message()),
             RequestKind::Start => {
                 need_state(&[STATE_READY], "start")?;
                 let id = request.trajectory_id;
@@ -407,10 +458,16 @@ impl ServerState {
             RequestKind::UploadChunk => self.upload.chunk(request, self.n_joints),
             RequestKind::UploadCommit => self.commit(request, ends, state),
             RequestKind::StreamSetpoint => self.stream_setpoint(request, ends, state),
-            RequestKind::Dump => Err((
-                REJECT_INTERNAL,
-                "the flight recorder is not implemented yet".into(),
-            )),
+            RequestKind::Dump => match self.recorder.as_mut() {
+                Some(recorder) => {
+                    let path = recorder.dump();
+                    Ok(format!("flight recorder: writing {}", path.display()))
+                }
+                None => Err((
+                    REJECT_INTERNAL,
+                    "the flight recorder is off (recorder.enabled = false)".into(),
+                )),
+            },
         }
     }
 

@@ -16,6 +16,7 @@ use tdcim_control::ControllerKind;
 use tdcim_shm_types::{fault_name, state_name};
 use tdcimd::config::{DEFAULT_CONFIG_PATH, DaemonConfig};
 use tdcimd::gateway::{self, GatewaySettings};
+use tdcimd::recorder::RecorderSettings;
 use tdcimd::ring::{self, Event, Reference, ReferenceSlot, SharedStatus};
 use tdcimd::rt_loop::{self, LoopHistograms, LoopSettings, LoopTotals, RtLoop};
 use tdcimd::scenario::ScenarioTrajectory;
@@ -88,6 +89,11 @@ fn main() {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .init();
+    // Before any other iceoryx2 call: join the tdcim domain (root path, prefix).
+    if let Err(error) = tdcim_shm_types::setup_domain() {
+        eprintln!("tdcimd: error: {error}");
+        std::process::exit(1);
+    }
     let result = match &cli.command {
         Some(Command::CheckConfig { file }) => check_config(file),
         Some(Command::Doctor { json, config }) => {
@@ -180,17 +186,28 @@ fn cleanup_stale_nodes() {
     }
 }
 
-fn log_event(event: &Event) {
+fn log_event(event: &Event, recorder: Option<&RecorderSettings>) {
     match *event {
         Event::Transition { cycle, transition } => {
             if transition.to == tdcimd::supervisor::State::Fault {
+                // A new fault (not an escalation within one) has a flight-recorder file.
+                let file = match recorder {
+                    Some(recorder) if transition.from != tdcimd::supervisor::State::Fault => {
+                        format!(
+                            "; flight recorder: {}",
+                            recorder.fault_path(cycle, transition.fault_code).display()
+                        )
+                    }
+                    _ => String::new(),
+                };
                 warn!(
                     cycle,
-                    "state {:?} -> {:?}: {:?} (fault {})",
+                    "state {:?} -> {:?}: {} (fault {}, torque {:?}){file}",
                     transition.from,
                     transition.to,
                     transition.reason,
-                    fault_name(transition.fault_code)
+                    fault_name(transition.fault_code),
+                    transition.torque
                 );
             } else {
                 info!(
@@ -365,6 +382,15 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     let (setup_tx, setup_rx) = std::sync::mpsc::channel::<Result<Vec<String>, String>>();
     let rt_status = Arc::clone(&status);
     let rt_config = config.clone();
+    let safety_limits = tdcimd::monitors::SafetyLimits::from_config(&config);
+    let recorder_settings = config.recorder.enabled.then(|| {
+        RecorderSettings::new(
+            &config.recorder,
+            config.cycle.rate_hz,
+            joint_names.clone(),
+            RecorderSettings::run_prefix(),
+        )
+    });
     let (mut can_monitor, can_reporter) = match config.backend.kind {
         tdcimd::config::BackendKind::Can => {
             let (monitor, reporter) = tdcimd::can_backend::monitor_channel();
@@ -408,6 +434,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
             ) {
                 Ok(mut rt_loop) => {
                     rt_loop.set_motion(motion);
+                    rt_loop.set_safety(safety_limits);
                     rt_loop
                 }
                 Err(error) => {
@@ -466,6 +493,8 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         ),
         splice_lead_s: config.trajectory.splice_lead_s,
         period_s: config.period().as_secs_f64(),
+        recorder: recorder_settings.clone(),
+        health: config.health.clone(),
     };
     let gateway_status = Arc::clone(&status);
     let gateway_thread = std::thread::Builder::new()
@@ -531,7 +560,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
             }
         }
         while let Ok(event) = events.pop() {
-            log_event(&event);
+            log_event(&event, recorder_settings.as_ref());
         }
         if let Some(monitor) = can_monitor.as_mut() {
             log_can(monitor, &mut can_logged, false);
@@ -564,7 +593,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         log_can(monitor, &mut can_logged, true);
     }
     while let Ok(event) = events.pop() {
-        log_event(&event);
+        log_event(&event, recorder_settings.as_ref());
     }
     let gateway_result = gateway_thread.join();
     match rt_result {

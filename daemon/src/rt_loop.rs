@@ -21,11 +21,12 @@ use tdcim_shm_types::{
 };
 
 use crate::backend::{Plant, PlantIo};
+use crate::monitors::{Monitors, SafetyLimits, SensingInput};
 use crate::ring::{
     Event, Handover, Reference, ReferenceSlot, RtCommand, RtEnds, SharedStatus, TelemetryRecord,
 };
 use crate::stream::{StreamBuffer, StreamPoint, StreamStatus};
-use crate::supervisor::{CycleInput, Reason, Request, State, Supervisor, Transitions};
+use crate::supervisor::{CycleInput, FaultTorque, Reason, Request, State, Supervisor, Transitions};
 use crate::sys;
 
 /// Real time: step between sensor polls while the frame has not arrived, ns.
@@ -124,6 +125,12 @@ pub struct RtLoop {
     status: Arc<SharedStatus>,
     controller: Controller,
     supervisor: Supervisor,
+    monitors: Monitors,
+    fault_stop: JointSpline,
+    fault_stop_start_ns: u64,
+    fault_stop_duration_s: f64,
+    reaction_done: bool,
+    last_overrun: bool,
     active: Box<ReferenceSlot>,
     next: Option<Box<ReferenceSlot>>,
     pending_request: Option<Request>,
@@ -203,7 +210,16 @@ impl RtLoop {
             ends,
             status,
             controller,
-            supervisor: Supervisor::new(settings.sensor_timeout_cycles),
+            supervisor: Supervisor::new(true),
+            monitors: Monitors::new(SafetyLimits::minimal(
+                settings.n_joints,
+                settings.sensor_timeout_cycles,
+            )),
+            fault_stop: JointSpline::with_capacity(2, settings.n_joints),
+            fault_stop_start_ns: 0,
+            fault_stop_duration_s: 0.0,
+            reaction_done: false,
+            last_overrun: false,
             active,
             next: initial,
             pending_request: if autostart {
@@ -249,6 +265,44 @@ impl RtLoop {
             histograms: LoopHistograms::new().map_err(RtLoopError::Histogram)?,
             ended: false,
         })
+    }
+
+    /// Sets the safety monitors' thresholds and the fault reaction (before running).
+    pub fn set_safety(&mut self, limits: SafetyLimits) {
+        self.monitors = Monitors::new(limits);
+        self.supervisor = Supervisor::new(limits.torque_off_after_stop);
+    }
+
+    /// The monitors' thresholds in force.
+    pub fn safety(&self) -> &SafetyLimits {
+        self.monitors.limits()
+    }
+
+    /// Starts the fault reaction's jerk-limited stop from the measured state (q, qd, rest
+    /// acceleration), so that nothing jumps; allocates nothing.
+    fn start_fault_stop(&mut self, measurement_ns: u64) {
+        let n = self.settings.n_joints;
+        let safety = *self.monitors.limits();
+        let mut state = ReferenceSample::ZERO;
+        state.q_rad[..n].copy_from_slice(&self.sensor.q_rad[..n]);
+        state.qd_rad_s[..n].copy_from_slice(&self.sensor.qd_rad_s[..n]);
+        let mut limits = Limits::UNLIMITED;
+        limits.qdd_max_rad_s2 = safety.stop_accel_rad_s2;
+        limits.jerk_max_rad_s3 = safety.stop_jerk_rad_s3;
+        let min_duration_s = 2.0 * Nanos(self.settings.period_ns).as_secs_f64();
+        self.fault_stop_start_ns = measurement_ns;
+        self.reaction_done = false;
+        self.fault_stop_duration_s =
+            match self.fault_stop.fill_stop(&state, &limits, min_duration_s) {
+                Ok(duration_s) => duration_s,
+                Err(_) => {
+                    // Cannot happen with a valid frame (it is finite); hold the measured position.
+                    let _ =
+                        self.fault_stop
+                            .fill_stop(&ReferenceSample::ZERO, &limits, min_duration_s);
+                    0.0
+                }
+            };
     }
 
     /// Sets the stop limits and streaming play-out (before running; allocates nothing).
@@ -533,7 +587,12 @@ impl RtLoop {
             match (transition.to, transition.reason) {
                 (State::Ready, Reason::FirstSensorFrame) => self.measured_hold(),
                 (State::Ready, Reason::Requested(Request::ResetFault)) => {
-                    self.controller.reset(&[0.0; MAX_JOINTS]);
+                    // Re-arm bumplessly: the controller re-seeds from the next measurement
+                    // with the torque the joints carry now (0 after torque off), and the
+                    // reference holds the measured position.
+                    let tau_applied_nm = self.controller.applied_torque();
+                    self.controller.reset(&tau_applied_nm);
+                    self.monitors.reset();
                     self.last_measurement_ns = None;
                     self.measured_hold();
                 }
@@ -593,7 +652,13 @@ impl RtLoop {
                     self.streaming = false;
                     self.stream.clear();
                     self.drop_pending_handovers();
-                    self.controller.set_applied_torque(&[0.0; MAX_JOINTS]);
+                    match transition.torque {
+                        FaultTorque::Off => self.controller.set_applied_torque(&[0.0; MAX_JOINTS]),
+                        FaultTorque::Stopping if transition.from != State::Fault => {
+                            self.start_fault_stop(measurement_ns)
+                        }
+                        _ => {}
+                    }
                 }
                 (State::Ready, _) => {
                     self.streaming = false;
@@ -708,6 +773,15 @@ impl RtLoop {
                 }
                 self.stop_done = self.stop_elapsed_s >= self.stop_duration_s;
             }
+            State::Fault => {
+                // The fault reaction's stop (from the measured state), then its end held.
+                let t_s =
+                    Nanos(measurement_ns.saturating_sub(self.fault_stop_start_ns)).as_secs_f64();
+                let mut reference = ReferenceSample::ZERO;
+                self.fault_stop.sample(t_s, &mut reference);
+                self.reference = reference;
+                self.reaction_done = t_s >= self.fault_stop_duration_s;
+            }
             _ => self.reference = self.hold,
         }
     }
@@ -763,6 +837,17 @@ impl RtLoop {
             && self.sensor.qd_rad_s[..n]
                 .iter()
                 .all(|value| value.is_finite());
+        let sensing = SensingInput {
+            fresh,
+            frame: &self.sensor,
+            consecutive_misses: self.consecutive_misses,
+            armed: self.supervisor.state() != State::Init,
+            age_ns: (!lockstep && fresh)
+                .then(|| sensor_ns.saturating_sub(self.sensor.monotonic_ns)),
+            overrun_last_cycle: self.last_overrun,
+            backend: self.ports.backend_fault(),
+        };
+        let fault = self.monitors.check_sensing(&sensing);
         let request = self.pending_request.take();
         let trajectory_ready = self.next.is_some()
             || self.stream_starting
@@ -771,11 +856,12 @@ impl RtLoop {
             sensor_fresh: fresh,
             sensor_header_ok: header_ok,
             sensor_finite: finite,
-            consecutive_misses: self.consecutive_misses,
+            fault,
             request,
             trajectory_ready,
             trajectory_done: self.trajectory_done,
             stop_done: self.stop_done,
+            reaction_done: self.reaction_done,
         };
         let transitions = self.supervisor.step(&input);
         // Lockstep measures on the plant's clock; real time on the sensor's monotonic stamp.
@@ -802,8 +888,8 @@ impl RtLoop {
         // nothing: the drive holds the last torque (its watchdog outlasts the miss limit), and
         // a repeated command would only push the plant's next sample later.
         let mut send = false;
-        let state = self.supervisor.state();
-        if state.torque_on() && fresh {
+        let torque_on = self.supervisor.torque_on();
+        if torque_on && fresh {
             let dt_ns = match self.last_measurement_ns {
                 Some(previous_ns) => measurement_ns.saturating_sub(previous_ns),
                 None => period_ns,
@@ -819,16 +905,24 @@ impl RtLoop {
             input.qd_des_rad_s = self.reference.qd_rad_s;
             input.qdd_des_rad_s2 = self.reference.qdd_rad_s2;
             self.controller.step(&self.input, &mut self.output);
+            // Output monitors: a non-finite torque is never sent (Fault, torque off below);
+            // following error and saturation start the controlled stop next cycle.
+            let verdict = self.monitors.check_output(
+                &self.output.diag.e_rad,
+                &self.output.tau_nm,
+                self.output.diag.saturated_mask,
+            );
             if self.output.tau_nm[..n].iter().all(|tau| tau.is_finite()) {
                 self.command.mode = MODE_TORQUE;
                 self.command.torque_nm = self.output.tau_nm;
-            } else {
-                let transitions = self.supervisor.non_finite_torque();
+            }
+            if let Some(fault) = verdict {
+                let transitions = self.supervisor.output_fault(fault);
                 self.on_transitions(&transitions, measurement_ns);
                 self.emit_transitions(&transitions);
             }
             send = true;
-        } else if !state.torque_on() {
+        } else if !torque_on {
             self.last_measurement_ns = if fresh {
                 Some(measurement_ns)
             } else {
@@ -837,7 +931,7 @@ impl RtLoop {
             // Torque off; in lockstep answer only fresh frames so the plant clock keeps pace.
             send = fresh || !lockstep;
         }
-        if !self.supervisor.state().torque_on() {
+        if !self.supervisor.torque_on() {
             self.command.mode = MODE_DISABLED;
             self.command.torque_nm = [0.0; MAX_JOINTS];
         }
@@ -868,6 +962,7 @@ impl RtLoop {
                 flags |= TELEMETRY_FLAG_OVERRUN;
             }
         }
+        self.last_overrun = flags & TELEMETRY_FLAG_OVERRUN != 0;
         if self.supervisor.holding() {
             flags |= TELEMETRY_FLAG_HOLDING;
         }

@@ -1,14 +1,41 @@
-//! The daemon's state machine as a pure function of one cycle's inputs and its own state:
-//! Init → Ready (holding) → Running → Stopping → Ready, and Fault on sensor loss, invalid or
-//! non-finite sensing, a non-finite torque or an E-stop; ResetFault returns to Ready.
+//! The daemon's state machine as a pure function of one cycle's inputs and its own state.
 //!
-//! No I/O, no clock, no allocation: the RT thread calls [`Supervisor::step`] every cycle and
-//! acts on the [`Transition`]s it reports. The safety issue extends the monitors here.
+//! ```text
+//!            first valid frame          Start (trajectory ready)
+//!   Init ────────────────────▶ Ready ───────────────────────────▶ Running
+//!    │                          ▲  ▲ ◀── trajectory done ────────────┤
+//!    │                          │  └──── stop done ◀── Stopping ◀────┘ Stop (or SIGTERM)
+//!    │ header / NaN             │ ResetFault (valid frame, stop reaction finished)
+//!    └───────────────────────▶ Fault ◀── any monitor fault or EStop, from every state
+//! ```
+//!
+//! | from | event | to | torque |
+//! |---|---|---|---|
+//! | Init | first valid sensor frame | Ready (hold the measured position) | on |
+//! | Ready | Start, a trajectory is prepared | Running | on |
+//! | Running | trajectory done | Ready (hold its end) | on |
+//! | Running | Stop / SIGTERM | Stopping (time-scaled deceleration along the path) | on |
+//! | Stopping | at rest | Ready | on |
+//! | any | monitor fault, reaction *torque off* (sensing invalid, NaN torque, E-stop, backend) | Fault | off at once |
+//! | any but Fault | monitor fault, reaction *controlled stop* (sensing valid) | Fault, jerk-limited stop from the measured state | on during the stop, then off (`safety.torque_off_after_stop`) or hold |
+//! | Fault (stopping/holding) | a torque-off fault | Fault (escalated) | off at once |
+//! | Fault | ResetFault with a valid frame, stop finished | Ready (hold the measured position, controller re-seeded) | on |
+//!
+//! A fault wins over any request of the same cycle. Every transition carries a [`Reason`]
+//! (with the monitor's [`Fault`] and its numbers); the RT thread queues it on the event ring,
+//! the supervisor thread logs it, and the telemetry carries `state` and `fault_code`.
+//!
+//! No I/O, no clock, no allocation: the RT thread calls [`Supervisor::step`] every cycle with
+//! the sensing monitors' verdict, and [`Supervisor::output_fault`] after the control step with
+//! the output monitors' verdict (see [`crate::monitors`]), and acts on the [`Transition`]s.
+
+use core::fmt;
 
 use tdcim_shm_types::{
-    FAULT_ABI_MISMATCH, FAULT_ESTOP, FAULT_NON_FINITE, FAULT_NONE, FAULT_SENSOR_STALE, STATE_FAULT,
-    STATE_INIT, STATE_READY, STATE_RUNNING, STATE_STOPPING,
+    FAULT_ESTOP, FAULT_NONE, STATE_FAULT, STATE_INIT, STATE_READY, STATE_RUNNING, STATE_STOPPING,
 };
+
+use crate::monitors::{Fault, Reaction};
 
 /// The daemon's state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -21,7 +48,7 @@ pub enum State {
     Running,
     /// Decelerating along the path to rest.
     Stopping,
-    /// Torque off until ResetFault.
+    /// Faulted: a controlled stop in progress, a hold, or torque off, until ResetFault.
     Fault,
 }
 
@@ -37,10 +64,22 @@ impl State {
         }
     }
 
-    /// Whether torque is applied in this state.
+    /// Whether torque is applied in this state outside a fault reaction (see
+    /// [`Supervisor::torque_on`]).
     pub const fn torque_on(self) -> bool {
         matches!(self, State::Ready | State::Running | State::Stopping)
     }
+}
+
+/// What the torque does while in Fault.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FaultTorque {
+    /// Torque off.
+    Off,
+    /// The controlled stop is running.
+    Stopping,
+    /// The stop is done; holding its end with torque on (`torque_off_after_stop = false`).
+    Holding,
 }
 
 /// An operator request for this cycle.
@@ -69,8 +108,8 @@ pub struct CycleInput {
     pub sensor_header_ok: bool,
     /// Every used position and velocity is finite.
     pub sensor_finite: bool,
-    /// Cycles in a row without a fresh frame (0 when fresh).
-    pub consecutive_misses: u32,
+    /// The sensing monitors' verdict for this cycle.
+    pub fault: Option<Fault>,
     /// The operator's request, if any.
     pub request: Option<Request>,
     /// A trajectory is prepared (Start is allowed).
@@ -79,6 +118,8 @@ pub struct CycleInput {
     pub trajectory_done: bool,
     /// The controlled stop came to rest this cycle.
     pub stop_done: bool,
+    /// The fault reaction's controlled stop came to rest.
+    pub reaction_done: bool,
 }
 
 impl CycleInput {
@@ -87,16 +128,17 @@ impl CycleInput {
         sensor_fresh: true,
         sensor_header_ok: true,
         sensor_finite: true,
-        consecutive_misses: 0,
+        fault: None,
         request: None,
         trajectory_ready: false,
         trajectory_done: false,
         stop_done: false,
+        reaction_done: false,
     };
 }
 
 /// One state change and why.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Transition {
     /// State before.
     pub from: State,
@@ -106,10 +148,12 @@ pub struct Transition {
     pub fault_code: u32,
     /// Why, for the log.
     pub reason: Reason,
+    /// What the torque does after it (in Fault; `Off` otherwise when torque is off).
+    pub torque: FaultTorque,
 }
 
 /// Why a transition happened.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Reason {
     /// The first valid sensor frame.
     FirstSensorFrame,
@@ -119,18 +163,30 @@ pub enum Reason {
     TrajectoryDone,
     /// The controlled stop came to rest.
     StopDone,
-    /// Too many cycles without a sensor frame.
-    SensorStale,
-    /// A frame with a wrong header.
-    AbiMismatch,
-    /// A non-finite measurement.
-    NonFiniteSensor,
-    /// The controller produced a non-finite torque.
-    NonFiniteTorque,
+    /// A monitor tripped.
+    Fault(Fault),
+    /// During a fault's controlled stop or hold, a monitor that needs torque off tripped.
+    Escalated(Fault),
+    /// The fault reaction's controlled stop came to rest (then torque off, or hold).
+    ReactionStopDone,
+}
+
+impl fmt::Display for Reason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Reason::FirstSensorFrame => write!(f, "first valid sensor frame"),
+            Reason::Requested(request) => write!(f, "{request:?} requested"),
+            Reason::TrajectoryDone => write!(f, "trajectory done"),
+            Reason::StopDone => write!(f, "controlled stop at rest"),
+            Reason::Fault(fault) => write!(f, "{fault}"),
+            Reason::Escalated(fault) => write!(f, "during the fault reaction: {fault}"),
+            Reason::ReactionStopDone => write!(f, "fault reaction: stop at rest"),
+        }
+    }
 }
 
 /// The transitions of one cycle (at most three chain: e.g. Init → Ready → Running).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Transitions {
     items: [Option<Transition>; 3],
     /// A request that was not allowed in the state it met.
@@ -161,17 +217,19 @@ pub struct Supervisor {
     state: State,
     fault_code: u32,
     holding: bool,
-    sensor_timeout_cycles: u32,
+    fault_torque: FaultTorque,
+    torque_off_after_stop: bool,
 }
 
 impl Supervisor {
-    /// Starts in Init; `sensor_timeout_cycles` misses in a row make a fault.
-    pub const fn new(sensor_timeout_cycles: u32) -> Supervisor {
+    /// Starts in Init; `torque_off_after_stop` chooses what follows a fault's controlled stop.
+    pub const fn new(torque_off_after_stop: bool) -> Supervisor {
         Supervisor {
             state: State::Init,
             fault_code: FAULT_NONE,
             holding: false,
-            sensor_timeout_cycles,
+            fault_torque: FaultTorque::Off,
+            torque_off_after_stop,
         }
     }
 
@@ -190,12 +248,32 @@ impl Supervisor {
         self.holding
     }
 
+    /// What the torque does in Fault.
+    pub const fn fault_torque(&self) -> FaultTorque {
+        self.fault_torque
+    }
+
+    /// Whether torque is applied now (the state's, or a fault reaction's stop or hold).
+    pub const fn torque_on(&self) -> bool {
+        match self.state {
+            State::Fault => !matches!(self.fault_torque, FaultTorque::Off),
+            state => state.torque_on(),
+        }
+    }
+
     fn go(&mut self, out: &mut Transitions, to: State, fault_code: u32, reason: Reason) {
+        if to == State::Fault {
+            // A fresh fault's torque is set by the caller (`enter_fault`); leaving Fault
+            // always ends the reaction.
+        } else {
+            self.fault_torque = FaultTorque::Off;
+        }
         out.push(Transition {
             from: self.state,
             to,
             fault_code,
             reason,
+            torque: self.fault_torque,
         });
         self.state = to;
         self.fault_code = fault_code;
@@ -204,31 +282,42 @@ impl Supervisor {
         }
     }
 
+    /// Applies a monitor's verdict; returns whether the state is (now) Fault.
+    fn enter_fault(&mut self, out: &mut Transitions, fault: Fault) -> bool {
+        let reaction = fault.reaction();
+        if self.state != State::Fault {
+            self.fault_torque = match reaction {
+                Reaction::TorqueOff => FaultTorque::Off,
+                // Before the first valid frame there is no torque to stop with.
+                Reaction::ControlledStop if self.state == State::Init => FaultTorque::Off,
+                Reaction::ControlledStop => FaultTorque::Stopping,
+            };
+            self.go(out, State::Fault, fault.code(), Reason::Fault(fault));
+            return true;
+        }
+        if reaction == Reaction::TorqueOff && self.fault_torque != FaultTorque::Off {
+            self.fault_torque = FaultTorque::Off;
+            let code = self.fault_code;
+            self.go(out, State::Fault, code, Reason::Escalated(fault));
+        }
+        true
+    }
+
     /// Judges one cycle, before the reference and the control step.
     pub fn step(&mut self, input: &CycleInput) -> Transitions {
         let mut out = Transitions::NONE;
-        // Monitors first: a fault wins over any request.
-        if self.state != State::Fault {
-            let fault = if input.sensor_fresh && !input.sensor_header_ok {
-                Some((FAULT_ABI_MISMATCH, Reason::AbiMismatch))
-            } else if input.sensor_fresh && !input.sensor_finite {
-                Some((FAULT_NON_FINITE, Reason::NonFiniteSensor))
-            } else if self.state != State::Init
-                && input.consecutive_misses >= self.sensor_timeout_cycles
-            {
-                Some((FAULT_SENSOR_STALE, Reason::SensorStale))
-            } else {
-                None
-            };
-            if let Some((code, reason)) = fault {
-                self.go(&mut out, State::Fault, code, reason);
-                if let Some(request) = input.request
-                    && request != Request::EStop
-                {
-                    out.rejected = Some(request);
+        // Monitors first: a fault wins over any request (but an E-stop still cuts the torque
+        // of a controlled stop).
+        if let Some(fault) = input.fault {
+            self.enter_fault(&mut out, fault);
+            match input.request {
+                Some(Request::EStop) => {
+                    self.enter_fault(&mut out, Fault::EStop);
                 }
-                return out;
+                Some(request) => out.rejected = Some(request),
+                None => {}
             }
+            return out;
         }
         let valid_frame = input.sensor_fresh && input.sensor_header_ok && input.sensor_finite;
         if self.state == State::Init && valid_frame {
@@ -237,7 +326,16 @@ impl Supervisor {
         if let Some(request) = input.request {
             let reason = Reason::Requested(request);
             match (self.state, request) {
-                (_, Request::EStop) => self.go(&mut out, State::Fault, FAULT_ESTOP, reason),
+                (State::Fault, Request::EStop) => {
+                    if self.fault_torque != FaultTorque::Off {
+                        self.fault_torque = FaultTorque::Off;
+                        self.go(&mut out, State::Fault, FAULT_ESTOP, reason);
+                    }
+                }
+                (_, Request::EStop) => {
+                    self.fault_torque = FaultTorque::Off;
+                    self.go(&mut out, State::Fault, FAULT_ESTOP, reason)
+                }
                 (State::Ready, Request::Start) if input.trajectory_ready => {
                     self.go(&mut out, State::Running, FAULT_NONE, reason)
                 }
@@ -247,7 +345,9 @@ impl Supervisor {
                 (State::Ready | State::Stopping, Request::Stop) => {}
                 (State::Running, Request::Hold) => self.holding = true,
                 (State::Running, Request::Resume) => self.holding = false,
-                (State::Fault, Request::ResetFault) if valid_frame => {
+                (State::Fault, Request::ResetFault)
+                    if valid_frame && self.fault_torque != FaultTorque::Stopping =>
+                {
                     self.go(&mut out, State::Ready, FAULT_NONE, reason)
                 }
                 _ => out.rejected = Some(request),
@@ -260,23 +360,30 @@ impl Supervisor {
             State::Stopping if input.stop_done => {
                 self.go(&mut out, State::Ready, FAULT_NONE, Reason::StopDone)
             }
+            State::Fault if self.fault_torque == FaultTorque::Stopping && input.reaction_done => {
+                self.fault_torque = if self.torque_off_after_stop {
+                    FaultTorque::Off
+                } else {
+                    FaultTorque::Holding
+                };
+                let code = self.fault_code;
+                self.go(&mut out, State::Fault, code, Reason::ReactionStopDone);
+            }
             _ => {}
         }
         out
     }
 
-    /// The control step produced a non-finite torque: Fault (the torque is not sent).
-    pub fn non_finite_torque(&mut self) -> Transitions {
+    /// The output monitors tripped after the control step (a non-finite torque is not sent).
+    pub fn output_fault(&mut self, fault: Fault) -> Transitions {
         let mut out = Transitions::NONE;
-        if self.state != State::Fault {
-            self.go(
-                &mut out,
-                State::Fault,
-                FAULT_NON_FINITE,
-                Reason::NonFiniteTorque,
-            );
-        }
+        self.enter_fault(&mut out, fault);
         out
+    }
+
+    /// The control step produced a non-finite torque on `joint`: Fault, torque off.
+    pub fn non_finite_torque(&mut self, joint: u8) -> Transitions {
+        self.output_fault(Fault::NonFiniteTorque { joint })
     }
 }
 
@@ -284,6 +391,7 @@ impl Supervisor {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+    use tdcim_shm_types::{FAULT_FOLLOWING_ERROR, FAULT_NON_FINITE, FAULT_SENSOR_STALE};
 
     fn states(transitions: &Transitions) -> Vec<(State, State)> {
         transitions.iter().map(|t| (t.from, t.to)).collect()
@@ -291,7 +399,7 @@ mod tests {
 
     #[test]
     fn first_frame_and_start_chain_in_one_cycle() {
-        let mut supervisor = Supervisor::new(3);
+        let mut supervisor = Supervisor::new(true);
         let out = supervisor.step(&CycleInput {
             request: Some(Request::Start),
             trajectory_ready: true,
@@ -305,7 +413,7 @@ mod tests {
 
     #[test]
     fn start_without_trajectory_is_rejected() {
-        let mut supervisor = Supervisor::new(3);
+        let mut supervisor = Supervisor::new(true);
         let out = supervisor.step(&CycleInput {
             request: Some(Request::Start),
             ..CycleInput::GOOD
@@ -316,19 +424,16 @@ mod tests {
 
     #[test]
     fn sensor_loss_faults_after_the_configured_misses_and_reset_returns_to_ready() {
-        let mut supervisor = Supervisor::new(3);
+        let mut supervisor = Supervisor::new(true);
         supervisor.step(&CycleInput::GOOD);
-        for misses in 1..3 {
-            supervisor.step(&CycleInput {
-                sensor_fresh: false,
-                consecutive_misses: misses,
-                ..CycleInput::GOOD
-            });
-            assert_eq!(supervisor.state(), State::Ready);
-        }
         supervisor.step(&CycleInput {
             sensor_fresh: false,
-            consecutive_misses: 3,
+            ..CycleInput::GOOD
+        });
+        assert_eq!(supervisor.state(), State::Ready);
+        supervisor.step(&CycleInput {
+            sensor_fresh: false,
+            fault: Some(Fault::SensorStale { misses: 3 }),
             ..CycleInput::GOOD
         });
         assert_eq!(supervisor.state(), State::Fault);
@@ -336,7 +441,7 @@ mod tests {
         // Reset needs a valid frame.
         let out = supervisor.step(&CycleInput {
             sensor_fresh: false,
-            consecutive_misses: 4,
+            fault: Some(Fault::SensorStale { misses: 4 }),
             request: Some(Request::ResetFault),
             ..CycleInput::GOOD
         });
@@ -351,15 +456,16 @@ mod tests {
 
     #[test]
     fn nan_sensing_estop_and_nan_torque_fault() {
-        let mut supervisor = Supervisor::new(3);
+        let mut supervisor = Supervisor::new(true);
         supervisor.step(&CycleInput::GOOD);
         supervisor.step(&CycleInput {
             sensor_finite: false,
+            fault: Some(Fault::NonFiniteSensor { joint: 0 }),
             ..CycleInput::GOOD
         });
         assert_eq!(supervisor.fault_code(), FAULT_NON_FINITE);
 
-        let mut supervisor = Supervisor::new(3);
+        let mut supervisor = Supervisor::new(true);
         supervisor.step(&CycleInput::GOOD);
         supervisor.step(&CycleInput {
             request: Some(Request::EStop),
@@ -367,16 +473,17 @@ mod tests {
         });
         assert_eq!(supervisor.fault_code(), FAULT_ESTOP);
 
-        let mut supervisor = Supervisor::new(3);
+        let mut supervisor = Supervisor::new(true);
         supervisor.step(&CycleInput::GOOD);
-        supervisor.non_finite_torque();
+        supervisor.non_finite_torque(0);
+        assert_eq!(supervisor.fault_code(), FAULT_NON_FINITE);
         assert_eq!(supervisor.state(), State::Fault);
         assert!(!supervisor.state().torque_on());
     }
 
     #[test]
     fn run_hold_stop_cycle() {
-        let mut supervisor = Supervisor::new(3);
+        let mut supervisor = Supervisor::new(true);
         let start = CycleInput {
             request: Some(Request::Start),
             trajectory_ready: true,
@@ -409,5 +516,94 @@ mod tests {
             ..CycleInput::GOOD
         });
         assert_eq!(supervisor.state(), State::Ready);
+    }
+
+    #[test]
+    fn controlled_stop_then_torque_off_or_hold_and_escalation() {
+        let following = Fault::FollowingError {
+            joint: 0,
+            e_rad: 0.2,
+            limit_rad: 0.1,
+        };
+        for torque_off in [true, false] {
+            let mut supervisor = Supervisor::new(torque_off);
+            supervisor.step(&CycleInput::GOOD);
+            let out = supervisor.output_fault(following);
+            assert_eq!(supervisor.state(), State::Fault);
+            assert_eq!(supervisor.fault_code(), FAULT_FOLLOWING_ERROR);
+            assert!(matches!(
+                out.iter().next().map(|t| t.reason),
+                Some(Reason::Fault(Fault::FollowingError { .. }))
+            ));
+            // The stop runs with torque on; reset is refused until it is done.
+            assert!(supervisor.torque_on());
+            let out = supervisor.step(&CycleInput {
+                request: Some(Request::ResetFault),
+                ..CycleInput::GOOD
+            });
+            assert_eq!(out.rejected, Some(Request::ResetFault));
+            // The monitor keeps reporting: no new transition.
+            let out = supervisor.step(&CycleInput {
+                fault: Some(following),
+                ..CycleInput::GOOD
+            });
+            assert_eq!(out.iter().count(), 0);
+            let out = supervisor.step(&CycleInput {
+                reaction_done: true,
+                ..CycleInput::GOOD
+            });
+            assert_eq!(
+                out.iter().next().map(|t| t.reason),
+                Some(Reason::ReactionStopDone)
+            );
+            assert_eq!(supervisor.torque_on(), !torque_off);
+            assert_eq!(supervisor.fault_code(), FAULT_FOLLOWING_ERROR);
+            supervisor.step(&CycleInput {
+                request: Some(Request::ResetFault),
+                ..CycleInput::GOOD
+            });
+            assert_eq!(supervisor.state(), State::Ready);
+            assert!(supervisor.torque_on());
+        }
+        // Sensing lost during the stop: torque off at once, the first cause kept.
+        let mut supervisor = Supervisor::new(false);
+        supervisor.step(&CycleInput::GOOD);
+        supervisor.output_fault(following);
+        let out = supervisor.step(&CycleInput {
+            sensor_fresh: false,
+            fault: Some(Fault::SensorStale { misses: 3 }),
+            ..CycleInput::GOOD
+        });
+        assert!(matches!(
+            out.iter().next().map(|t| t.reason),
+            Some(Reason::Escalated(Fault::SensorStale { .. }))
+        ));
+        assert!(!supervisor.torque_on());
+        assert_eq!(supervisor.fault_code(), FAULT_FOLLOWING_ERROR);
+        // An E-stop during a stop cuts the torque too.
+        let mut supervisor = Supervisor::new(false);
+        supervisor.step(&CycleInput::GOOD);
+        supervisor.output_fault(following);
+        supervisor.step(&CycleInput {
+            request: Some(Request::EStop),
+            ..CycleInput::GOOD
+        });
+        assert!(!supervisor.torque_on());
+    }
+
+    #[test]
+    fn sensing_faults_cut_torque_at_once() {
+        let mut supervisor = Supervisor::new(true);
+        supervisor.step(&CycleInput::GOOD);
+        supervisor.step(&CycleInput {
+            fault: Some(Fault::EncoderFrozen {
+                frames: 2,
+                qd_rad_s: 0.1,
+            }),
+            request: Some(Request::Start),
+            ..CycleInput::GOOD
+        });
+        assert_eq!(supervisor.state(), State::Fault);
+        assert!(!supervisor.torque_on());
     }
 }

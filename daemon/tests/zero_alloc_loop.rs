@@ -139,6 +139,22 @@ fn plant_stub(instance: String, stop: Arc<AtomicBool>, ready: Arc<AtomicBool>) {
     }
 }
 
+/// Every monitor of `tdcimd::monitors` enabled, with thresholds the stub plant never reaches.
+fn all_monitors_armed() -> tdcimd::monitors::SafetyLimits {
+    let mut limits = tdcimd::monitors::SafetyLimits::minimal(N_JOINTS, 1_000);
+    limits.sensor_max_age_ns = 1_000_000_000;
+    limits.encoder_frozen_cycles = 2;
+    limits.encoder_frozen_min_velocity_rad_s = 0.01;
+    limits.q_min_rad = [-10.0; MAX_JOINTS];
+    limits.q_max_rad = [10.0; MAX_JOINTS];
+    limits.qd_max_rad_s = [100.0; MAX_JOINTS];
+    limits.following_error_rad = [10.0; MAX_JOINTS];
+    limits.torque_saturation_cycles = u32::MAX;
+    limits.deadline_misses = 1_024;
+    limits.deadline_window_cycles = 1_024;
+    limits
+}
+
 #[test]
 fn ten_thousand_cycles_without_allocation_or_page_fault() {
     set_log_level(LogLevel::Error);
@@ -197,6 +213,8 @@ fn ten_thousand_cycles_without_allocation_or_page_fault() {
         true,
     )
     .unwrap();
+    // Every monitor armed (thresholds the stub plant stays within), so they run each cycle.
+    rt_loop.set_safety(all_monitors_armed());
 
     sys::prefault_stack(256 * 1024);
     rt_loop.run_cycles(1_000);

@@ -10,6 +10,7 @@
 pub mod can_drives;
 pub mod dynamics;
 pub mod friction;
+pub mod inject;
 pub mod offline;
 pub mod plant;
 pub mod scenario;

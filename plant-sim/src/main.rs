@@ -84,6 +84,10 @@ enum Command {
         /// mean, n) to this JSON file at exit.
         #[arg(long)]
         rtt_json: Option<PathBuf>,
+        /// Test only: inject a fault (nan-at-cycle=N, freeze-encoder-at=N[+D],
+        /// disturbance-nm=J:T@N[+D]); repeatable.
+        #[arg(long, hide = true, value_parser = tdcim_plant_sim::inject::Injection::parse)]
+        inject: Vec<tdcim_plant_sim::inject::Injection>,
         /// Emulate CiA 402 drives on this SocketCAN interface (e.g. vcan0) instead of iceoryx2.
         #[arg(long)]
         can: Option<String>,
@@ -133,6 +137,7 @@ fn main() {
             watchdog_ms,
             sample_lead_us,
             rtt_json,
+            inject,
             can: None,
             ..
         } => serve::run(&serve::ServeOptions {
@@ -142,6 +147,7 @@ fn main() {
             watchdog_ms,
             sample_lead_us,
             rtt_json: rtt_json.as_deref(),
+            inject,
         }),
     };
     if let Err(error) = result {

@@ -49,6 +49,8 @@ pub struct ServeOptions<'a> {
     /// Lockstep: write round-trip statistics (publishing a sensor frame → receiving the command
     /// that answers it, ns) here as JSON at exit.
     pub rtt_json: Option<&'a Path>,
+    /// Test only: injected faults (`--inject`, see `tdcim_plant_sim::inject`).
+    pub inject: Vec<tdcim_plant_sim::inject::Injection>,
 }
 
 /// Sensor → command round trips of lockstep mode, ns.
@@ -115,6 +117,7 @@ fn iox<E: core::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> anyhow::Err
 struct Frames {
     frame: SensorFrame,
     n_joints: usize,
+    inject: tdcim_plant_sim::inject::Injector,
 }
 
 impl Frames {
@@ -135,6 +138,12 @@ impl Frames {
         frame.q_rad = measurement.q_rad;
         frame.qd_rad_s = measurement.qd_rad_s;
         frame.tau_measured_nm = *tau_nm;
+        self.inject.sensor(frame);
+    }
+
+    /// The torque the plant really gets: the held one plus any injected disturbance.
+    fn applied(&self, tau_nm: &[f64; MAX_JOINTS]) -> [f64; MAX_JOINTS] {
+        self.inject.torque(self.frame.seq, tau_nm)
     }
 }
 
@@ -221,6 +230,7 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
     let mut frames = Frames {
         frame: SensorFrame::new(n_joints as u16),
         n_joints,
+        inject: tdcim_plant_sim::inject::Injector::new(options.inject.clone()),
     };
     let mut held_tau_nm = [0.0; MAX_JOINTS];
     let mut torque_enabled = false;
@@ -291,7 +301,7 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
                     } else {
                         period
                     };
-                    rig.apply(&tau_nm, dt);
+                    rig.apply(&frames.applied(&tau_nm), dt);
                     held_tau_nm = tau_nm;
                     torque_enabled = enabled;
                     let measurement = rig.measure(period);
@@ -315,7 +325,7 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
                 // period minus the lead after the command, just before the daemon's next
                 // cycle, like a drive latching its inputs on SYNC.
                 let elapsed = Nanos(now.duration_since(last_advance_at).as_nanos() as u64);
-                rig.apply(&held_tau_nm, elapsed);
+                rig.apply(&frames.applied(&held_tau_nm), elapsed);
                 last_advance_at = now;
                 held_tau_nm = tau_nm;
                 torque_enabled = enabled;
@@ -335,7 +345,7 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
         {
             next_sample_at = None;
             let elapsed = Nanos(now.duration_since(last_advance_at).as_nanos() as u64);
-            rig.apply(&held_tau_nm, elapsed);
+            rig.apply(&frames.applied(&held_tau_nm), elapsed);
             last_advance_at = now;
             let measurement = rig.measure(elapsed);
             frames.frame.applied_command_seq = last_command_seq;
@@ -373,7 +383,7 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
                     let _ = publisher.send_copy(frames.frame);
                 } else {
                     let elapsed = Nanos(now.duration_since(last_advance_at).as_nanos() as u64);
-                    rig.apply(&held_tau_nm, elapsed);
+                    rig.apply(&frames.applied(&held_tau_nm), elapsed);
                     last_advance_at = now;
                     let measurement = rig.measure(elapsed);
                     frames.fill(&measurement, &held_tau_nm, status);

@@ -20,7 +20,7 @@ pub const STATE_FAULT: u32 = 4;
 pub const FAULT_NONE: u32 = 0;
 /// Fault code: no fresh sensor frame for too many cycles.
 pub const FAULT_SENSOR_STALE: u32 = 1;
-/// Fault code: a position, velocity or torque limit was exceeded.
+/// Fault code: a soft position limit was exceeded (velocity: [`FAULT_VELOCITY_LIMIT`]).
 pub const FAULT_LIMIT_EXCEEDED: u32 = 2;
 /// Fault code: the controller produced a non-finite torque (it was not sent).
 pub const FAULT_NON_FINITE: u32 = 3;
@@ -34,6 +34,17 @@ pub const FAULT_PLANT_LOST: u32 = 6;
 pub const FAULT_ABI_MISMATCH: u32 = 7;
 /// Fault code: the plant reported a fault (`PLANT_FAULT`).
 pub const FAULT_PLANT: u32 = 8;
+/// Fault code: a joint's following error `|q_des - q|` exceeded its limit.
+pub const FAULT_FOLLOWING_ERROR: u32 = 9;
+/// Fault code: a joint's torque stayed saturated longer than allowed.
+pub const FAULT_TORQUE_SATURATED: u32 = 10;
+/// Fault code: the encoder is frozen (positions and velocities repeat bit for bit while the
+/// reported velocity says the joint moves).
+pub const FAULT_ENCODER_FROZEN: u32 = 11;
+/// Fault code: the drive backend reported a fault (CAN EMCY, heartbeat lost, bus-off).
+pub const FAULT_BACKEND: u32 = 12;
+/// Fault code: a joint's velocity exceeded its limit.
+pub const FAULT_VELOCITY_LIMIT: u32 = 13;
 
 /// `TelemetryFrame::flags` / `StatusReport::flags` bit: the trajectory is held (paused).
 pub const TELEMETRY_FLAG_HOLDING: u32 = 1 << 0;
@@ -179,6 +190,11 @@ pub const fn fault_name(fault_code: u32) -> &'static str {
         FAULT_PLANT_LOST => "plant-lost",
         FAULT_ABI_MISMATCH => "abi-mismatch",
         FAULT_PLANT => "plant-fault",
+        FAULT_FOLLOWING_ERROR => "following-error",
+        FAULT_TORQUE_SATURATED => "torque-saturated",
+        FAULT_ENCODER_FROZEN => "encoder-frozen",
+        FAULT_BACKEND => "backend",
+        FAULT_VELOCITY_LIMIT => "velocity-limit",
         _ => "unknown",
     }
 }

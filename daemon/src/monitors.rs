@@ -1,0 +1,825 @@
+//! The safety monitors, run by the RT thread every cycle: pure functions of the cycle's sensor
+//! frame, the controller's output and their own fixed-size state. No I/O, no clock, no
+//! allocation; each trip is a [`Fault`] with a `FAULT_*` code, a reaction class and a human
+//! message (its `Display`, formatted by the supervisor thread, never in the RT thread).
+//!
+//! | monitor | input | fault code | reaction |
+//! |---|---|---|---|
+//! | header | fresh frame's magic, ABI, joint count | `FAULT_ABI_MISMATCH` | torque off |
+//! | NaN/Inf sensing | q, qd, measured torque of the used joints | `FAULT_NON_FINITE` | torque off |
+//! | sensor sequence | misses in a row ≥ `loop.sensor_timeout_cycles` | `FAULT_SENSOR_STALE` | torque off |
+//! | sensor age | real time: cycle − frame timestamp > `safety.sensor_max_age_us` | `FAULT_SENSOR_STALE` | torque off |
+//! | frozen encoder | q and qd repeat bit for bit with \|qd\| ≥ min for N frames | `FAULT_ENCODER_FROZEN` | torque off |
+//! | plant / drive fault | `PLANT_FAULT` or `JOINT_STATUS_FAULT` bits | `FAULT_PLANT` | torque off |
+//! | backend | [`BackendFault`] raised by the backend (CAN EMCY, heartbeat, bus-off) | `FAULT_BACKEND` | torque off |
+//! | soft position limit | q outside `position_limit_rad` ± tolerance | `FAULT_LIMIT_EXCEEDED` | controlled stop |
+//! | velocity limit | \|qd\| > factor × `velocity_limit_rad_s` | `FAULT_VELOCITY_LIMIT` | controlled stop |
+//! | missed deadlines | ≥ M overruns in the last K cycles | `FAULT_OVERRUN` | controlled stop |
+//! | following error | \|q_des − q\| > limit (after the step) | `FAULT_FOLLOWING_ERROR` | controlled stop |
+//! | torque saturation | a joint saturated for ≥ N steps in a row | `FAULT_TORQUE_SATURATED` | controlled stop |
+//! | NaN/Inf torque | the step's torque (never sent) | `FAULT_NON_FINITE` | torque off |
+
+use core::fmt;
+
+use tdcim_control::MAX_JOINTS;
+use tdcim_shm_types::{
+    FAULT_ABI_MISMATCH, FAULT_BACKEND, FAULT_ENCODER_FROZEN, FAULT_ESTOP, FAULT_FOLLOWING_ERROR,
+    FAULT_LIMIT_EXCEEDED, FAULT_NON_FINITE, FAULT_OVERRUN, FAULT_PLANT, FAULT_SENSOR_STALE,
+    FAULT_TORQUE_SATURATED, FAULT_VELOCITY_LIMIT, JOINT_STATUS_FAULT, PLANT_FAULT, SensorFrame,
+};
+
+/// A fault the drive backend raises (the CAN backend will; the iceoryx2 backend has none).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BackendFault {
+    /// A drive sent an emergency message (CANopen EMCY) with this error code.
+    Emergency {
+        /// Joint of the drive.
+        joint: u8,
+        /// CiA 301 emergency error code.
+        code: u16,
+    },
+    /// A drive's heartbeat stopped.
+    HeartbeatLost {
+        /// Joint of the drive.
+        joint: u8,
+    },
+    /// The CAN controller went bus-off.
+    BusOff,
+    /// A drive's TPDO was missing for this many cycles in a row (`backend.miss_limit`).
+    PdoMissing {
+        /// Joint of the drive.
+        joint: u8,
+        /// Consecutive cycles without it.
+        cycles: u32,
+    },
+    /// A drive reported Fault or left Operation enabled (statusword as received; 0 when
+    /// the drive never reported one).
+    DriveState {
+        /// Joint of the drive.
+        joint: u8,
+        /// CiA 402 statusword.
+        statusword: u16,
+    },
+    /// A drive's heartbeat reported another NMT state than Operational (the state byte).
+    NmtState {
+        /// Joint of the drive.
+        joint: u8,
+        /// NMT state byte (0x00 boot-up, 0x04 stopped, 0x7F pre-operational).
+        state: u8,
+    },
+    /// The CAN controller reported error-passive.
+    ErrorPassive,
+    /// A CAN frame could not be sent (ENOBUFS: the transmit queue is full).
+    TxFailed {
+        /// The OS error number.
+        errno: i32,
+    },
+}
+
+/// How the daemon reacts to a fault.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reaction {
+    /// Sensing is lost or invalid (or the torque is): torque off at once.
+    TorqueOff,
+    /// Sensing is valid: a jerk-limited stop from the measured state to hold, then torque off
+    /// if `safety.torque_off_after_stop`.
+    ControlledStop,
+}
+
+/// One tripped monitor, with what it saw.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Fault {
+    /// No fresh sensor frame for `misses` cycles in a row.
+    SensorStale {
+        /// Misses in a row.
+        misses: u32,
+    },
+    /// A fresh frame older than allowed.
+    SensorAge {
+        /// Its age, µs.
+        age_us: u64,
+        /// The limit, µs.
+        limit_us: u64,
+    },
+    /// A frame with a wrong magic, ABI version or joint count.
+    AbiMismatch,
+    /// A non-finite measurement.
+    NonFiniteSensor {
+        /// The joint.
+        joint: u8,
+    },
+    /// The control step produced a non-finite torque (not sent).
+    NonFiniteTorque {
+        /// The joint.
+        joint: u8,
+    },
+    /// Positions and velocities repeated bit for bit while moving.
+    EncoderFrozen {
+        /// Frames in a row.
+        frames: u32,
+        /// Largest reported |qd|, rad/s.
+        qd_rad_s: f64,
+    },
+    /// The plant or a drive flagged a fault.
+    PlantFault {
+        /// `SensorFrame::plant_status`.
+        plant_status: u32,
+    },
+    /// A backend fault.
+    Backend(BackendFault),
+    /// A soft position limit.
+    PositionLimit {
+        /// The joint.
+        joint: u8,
+        /// Measured position, rad.
+        q_rad: f64,
+        /// Lower limit, rad.
+        min_rad: f64,
+        /// Upper limit, rad.
+        max_rad: f64,
+    },
+    /// A velocity limit.
+    VelocityLimit {
+        /// The joint.
+        joint: u8,
+        /// Measured velocity, rad/s.
+        qd_rad_s: f64,
+        /// The limit, rad/s.
+        limit_rad_s: f64,
+    },
+    /// Too many missed deadlines.
+    DeadlineMisses {
+        /// Overruns in the window.
+        missed: u32,
+        /// The window, cycles.
+        window: u32,
+    },
+    /// Following error.
+    FollowingError {
+        /// The joint.
+        joint: u8,
+        /// `q_des - q`, rad.
+        e_rad: f64,
+        /// The limit, rad.
+        limit_rad: f64,
+    },
+    /// Torque saturated too long.
+    TorqueSaturated {
+        /// The joint.
+        joint: u8,
+        /// Steps in a row.
+        cycles: u32,
+    },
+    /// Emergency stop requested by a client.
+    EStop,
+}
+
+impl Fault {
+    /// The `FAULT_*` code.
+    pub const fn code(&self) -> u32 {
+        match self {
+            Fault::SensorStale { .. } | Fault::SensorAge { .. } => FAULT_SENSOR_STALE,
+            Fault::AbiMismatch => FAULT_ABI_MISMATCH,
+            Fault::NonFiniteSensor { .. } | Fault::NonFiniteTorque { .. } => FAULT_NON_FINITE,
+            Fault::EncoderFrozen { .. } => FAULT_ENCODER_FROZEN,
+            Fault::PlantFault { .. } => FAULT_PLANT,
+            Fault::Backend(_) => FAULT_BACKEND,
+            Fault::PositionLimit { .. } => FAULT_LIMIT_EXCEEDED,
+            Fault::VelocityLimit { .. } => FAULT_VELOCITY_LIMIT,
+            Fault::DeadlineMisses { .. } => FAULT_OVERRUN,
+            Fault::FollowingError { .. } => FAULT_FOLLOWING_ERROR,
+            Fault::TorqueSaturated { .. } => FAULT_TORQUE_SATURATED,
+            Fault::EStop => FAULT_ESTOP,
+        }
+    }
+
+    /// The reaction: torque off when sensing (or the torque) cannot be trusted, else a
+    /// controlled stop.
+    pub const fn reaction(&self) -> Reaction {
+        match self {
+            Fault::PositionLimit { .. }
+            | Fault::VelocityLimit { .. }
+            | Fault::DeadlineMisses { .. }
+            | Fault::FollowingError { .. }
+            | Fault::TorqueSaturated { .. } => Reaction::ControlledStop,
+            _ => Reaction::TorqueOff,
+        }
+    }
+}
+
+impl fmt::Display for Fault {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Fault::SensorStale { misses } => {
+                write!(f, "no fresh sensor frame for {misses} cycles in a row")
+            }
+            Fault::SensorAge { age_us, limit_us } => {
+                write!(f, "sensor frame is {age_us} us old (limit {limit_us} us)")
+            }
+            Fault::AbiMismatch => write!(
+                f,
+                "sensor frame with a wrong magic, ABI version or joint count"
+            ),
+            Fault::NonFiniteSensor { joint } => {
+                write!(f, "non-finite measurement on joint {joint}")
+            }
+            Fault::NonFiniteTorque { joint } => write!(
+                f,
+                "the controller produced a non-finite torque on joint {joint} (not sent)"
+            ),
+            Fault::EncoderFrozen { frames, qd_rad_s } => write!(
+                f,
+                "encoder frozen: positions and velocities repeated for {frames} frames while \
+                 |qd| = {qd_rad_s:.4} rad/s"
+            ),
+            Fault::PlantFault { plant_status } => {
+                write!(f, "the plant reports a fault (status {plant_status:#x})")
+            }
+            Fault::Backend(BackendFault::Emergency { joint, code }) => {
+                write!(f, "drive of joint {joint}: emergency {code:#06x}")
+            }
+            Fault::Backend(BackendFault::HeartbeatLost { joint }) => {
+                write!(f, "drive of joint {joint}: heartbeat lost")
+            }
+            Fault::Backend(BackendFault::BusOff) => write!(f, "CAN bus-off"),
+            Fault::Backend(BackendFault::PdoMissing { joint, cycles }) => {
+                write!(f, "drive of joint {joint}: no TPDO for {cycles} cycles")
+            }
+            Fault::Backend(BackendFault::DriveState { joint, statusword }) => {
+                write!(f, "drive of joint {joint}: statusword {statusword:#06x}")
+            }
+            Fault::Backend(BackendFault::NmtState { joint, state }) => {
+                write!(f, "drive of joint {joint}: NMT state {state:#04x}")
+            }
+            Fault::Backend(BackendFault::ErrorPassive) => write!(f, "CAN error-passive"),
+            Fault::Backend(BackendFault::TxFailed { errno }) => {
+                write!(f, "CAN transmit failed (errno {errno})")
+            }
+            Fault::PositionLimit {
+                joint,
+                q_rad,
+                min_rad,
+                max_rad,
+            } => write!(
+                f,
+                "joint {joint} at {q_rad:.4} rad, outside its soft limits [{min_rad:.4}, {max_rad:.4}]"
+            ),
+            Fault::VelocityLimit {
+                joint,
+                qd_rad_s,
+                limit_rad_s,
+            } => write!(
+                f,
+                "joint {joint} at {qd_rad_s:.4} rad/s, beyond its limit {limit_rad_s:.4} rad/s"
+            ),
+            Fault::DeadlineMisses { missed, window } => {
+                write!(f, "{missed} missed deadlines in the last {window} cycles")
+            }
+            Fault::FollowingError {
+                joint,
+                e_rad,
+                limit_rad,
+            } => write!(
+                f,
+                "joint {joint} following error {e_rad:.5} rad beyond {limit_rad:.5} rad"
+            ),
+            Fault::TorqueSaturated { joint, cycles } => {
+                write!(f, "joint {joint} torque saturated for {cycles} cycles")
+            }
+            Fault::EStop => write!(f, "emergency stop requested"),
+        }
+    }
+}
+
+/// Monitor thresholds (fixed arrays; built once from the configuration).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SafetyLimits {
+    /// Joints in use.
+    pub n_joints: usize,
+    /// Misses in a row that make a fault.
+    pub sensor_timeout_cycles: u32,
+    /// Largest age of a fresh frame, ns (0: off).
+    pub sensor_max_age_ns: u64,
+    /// Frozen frames in a row that make a fault (0: off).
+    pub encoder_frozen_cycles: u32,
+    /// Least |qd| for which a repeated frame counts as frozen, rad/s.
+    pub encoder_frozen_min_velocity_rad_s: f64,
+    /// Lowest allowed position, rad (tolerance included).
+    pub q_min_rad: [f64; MAX_JOINTS],
+    /// Highest allowed position, rad (tolerance included).
+    pub q_max_rad: [f64; MAX_JOINTS],
+    /// Largest allowed |qd|, rad/s.
+    pub qd_max_rad_s: [f64; MAX_JOINTS],
+    /// Largest allowed |q_des - q|, rad.
+    pub following_error_rad: [f64; MAX_JOINTS],
+    /// Saturated steps in a row that make a fault (0: off).
+    pub torque_saturation_cycles: u32,
+    /// Overruns in the window that make a fault (0: off).
+    pub deadline_misses: u32,
+    /// The window, cycles (1..=1024).
+    pub deadline_window_cycles: u32,
+    /// Controlled stop: acceleration bound, rad/s².
+    pub stop_accel_rad_s2: [f64; MAX_JOINTS],
+    /// Controlled stop: jerk bound, rad/s³.
+    pub stop_jerk_rad_s3: [f64; MAX_JOINTS],
+    /// Torque off once the controlled stop is done.
+    pub torque_off_after_stop: bool,
+}
+
+/// Largest deadline window.
+pub const MAX_DEADLINE_WINDOW: u32 = 1024;
+
+impl SafetyLimits {
+    /// Only the sensor-loss monitor (and the always-on header/NaN checks): what the daemon did
+    /// before the configurable monitors.
+    pub const fn minimal(n_joints: usize, sensor_timeout_cycles: u32) -> SafetyLimits {
+        SafetyLimits {
+            n_joints,
+            sensor_timeout_cycles,
+            sensor_max_age_ns: 0,
+            encoder_frozen_cycles: 0,
+            encoder_frozen_min_velocity_rad_s: f64::INFINITY,
+            q_min_rad: [f64::NEG_INFINITY; MAX_JOINTS],
+            q_max_rad: [f64::INFINITY; MAX_JOINTS],
+            qd_max_rad_s: [f64::INFINITY; MAX_JOINTS],
+            following_error_rad: [f64::INFINITY; MAX_JOINTS],
+            torque_saturation_cycles: 0,
+            deadline_misses: 0,
+            deadline_window_cycles: 1,
+            stop_accel_rad_s2: [20.0; MAX_JOINTS],
+            stop_jerk_rad_s3: [400.0; MAX_JOINTS],
+            torque_off_after_stop: true,
+        }
+    }
+
+    /// From a validated configuration.
+    pub fn from_config(config: &crate::config::DaemonConfig) -> SafetyLimits {
+        let n = config.n_joints().min(MAX_JOINTS);
+        let safety = &config.safety;
+        let mut limits = SafetyLimits::minimal(n, config.cycle.sensor_timeout_cycles);
+        limits.sensor_max_age_ns = u64::from(safety.sensor_max_age_us) * 1_000;
+        limits.encoder_frozen_cycles = safety.encoder_frozen_cycles;
+        limits.encoder_frozen_min_velocity_rad_s = safety.encoder_frozen_min_velocity_rad_s;
+        for (joint_idx, joint) in config.joints.iter().enumerate().take(n) {
+            limits.q_min_rad[joint_idx] =
+                joint.position_limit_rad[0] - safety.position_tolerance_rad;
+            limits.q_max_rad[joint_idx] =
+                joint.position_limit_rad[1] + safety.position_tolerance_rad;
+            limits.qd_max_rad_s[joint_idx] =
+                joint.velocity_limit_rad_s * safety.velocity_limit_factor;
+        }
+        limits.following_error_rad = safety.following_error_rad.to_array(n);
+        let rate_hz = f64::from(config.cycle.rate_hz);
+        limits.torque_saturation_cycles = (safety.torque_saturation_s * rate_hz).ceil() as u32;
+        limits.deadline_misses = safety.deadline_misses;
+        limits.deadline_window_cycles = safety.deadline_window_cycles.clamp(1, MAX_DEADLINE_WINDOW);
+        limits.stop_accel_rad_s2 = safety.stop_accel_rad_s2.to_array(n);
+        limits.stop_jerk_rad_s3 = safety.stop_jerk_rad_s3.to_array(n);
+        limits.torque_off_after_stop = safety.torque_off_after_stop;
+        limits
+    }
+}
+
+/// What the sensing monitors see in one cycle (before the control step).
+#[derive(Clone, Copy, Debug)]
+pub struct SensingInput<'a> {
+    /// A new frame arrived this cycle.
+    pub fresh: bool,
+    /// The newest frame (the previous one when not fresh).
+    pub frame: &'a SensorFrame,
+    /// Misses in a row (0 when fresh).
+    pub consecutive_misses: u32,
+    /// Whether the sensor-loss monitor is armed (not in Init).
+    pub armed: bool,
+    /// Real time: the frame's age at this cycle, ns (`None` in lockstep).
+    pub age_ns: Option<u64>,
+    /// The previous cycle overran its period.
+    pub overrun_last_cycle: bool,
+    /// A backend fault raised this cycle.
+    pub backend: Option<BackendFault>,
+}
+
+/// The monitors' state: fixed-size counters only.
+#[derive(Clone, Copy, Debug)]
+pub struct Monitors {
+    limits: SafetyLimits,
+    have_previous: bool,
+    previous_q_bits: [u64; MAX_JOINTS],
+    previous_qd_bits: [u64; MAX_JOINTS],
+    frozen_frames: u32,
+    saturated_cycles: [u32; MAX_JOINTS],
+    deadline_bits: [u64; (MAX_DEADLINE_WINDOW / 64) as usize],
+    deadline_pos: u32,
+    deadline_count: u32,
+}
+
+impl Monitors {
+    /// Fresh monitors.
+    pub const fn new(limits: SafetyLimits) -> Monitors {
+        Monitors {
+            limits,
+            have_previous: false,
+            previous_q_bits: [0; MAX_JOINTS],
+            previous_qd_bits: [0; MAX_JOINTS],
+            frozen_frames: 0,
+            saturated_cycles: [0; MAX_JOINTS],
+            deadline_bits: [0; (MAX_DEADLINE_WINDOW / 64) as usize],
+            deadline_pos: 0,
+            deadline_count: 0,
+        }
+    }
+
+    /// The thresholds.
+    pub const fn limits(&self) -> &SafetyLimits {
+        &self.limits
+    }
+
+    /// Forgets the counters (after ResetFault): a persisting condition trips again from zero.
+    pub fn reset(&mut self) {
+        *self = Monitors::new(self.limits);
+    }
+
+    fn note_deadline(&mut self, missed: bool) {
+        let window = self
+            .limits
+            .deadline_window_cycles
+            .clamp(1, MAX_DEADLINE_WINDOW);
+        let pos = self.deadline_pos % window;
+        let (word, bit) = ((pos / 64) as usize, pos % 64);
+        let old = self.deadline_bits[word] >> bit & 1 == 1;
+        if old {
+            self.deadline_count -= 1;
+        }
+        if missed {
+            self.deadline_bits[word] |= 1 << bit;
+            self.deadline_count += 1;
+        } else {
+            self.deadline_bits[word] &= !(1 << bit);
+        }
+        self.deadline_pos = (pos + 1) % window;
+    }
+
+    /// The sensing monitors, in order of severity; the first that trips is returned.
+    pub fn check_sensing(&mut self, input: &SensingInput) -> Option<Fault> {
+        let limits = self.limits;
+        let n = limits.n_joints;
+        self.note_deadline(input.overrun_last_cycle);
+        let frame = input.frame;
+        if input.fresh {
+            if frame.validate().is_err() || frame.header.n_joints as usize != n {
+                self.have_previous = false;
+                return Some(Fault::AbiMismatch);
+            }
+            for joint_idx in 0..n {
+                if !(frame.q_rad[joint_idx].is_finite()
+                    && frame.qd_rad_s[joint_idx].is_finite()
+                    && frame.tau_measured_nm[joint_idx].is_finite())
+                {
+                    self.have_previous = false;
+                    return Some(Fault::NonFiniteSensor {
+                        joint: joint_idx as u8,
+                    });
+                }
+            }
+        }
+        // A backend fault (CAN EMCY, missing drive, bus-off) counts with or without a fresh
+        // frame: a silent drive produces no frames at all.
+        if let Some(backend) = input.backend {
+            return Some(Fault::Backend(backend));
+        }
+        if input.armed && input.consecutive_misses >= limits.sensor_timeout_cycles {
+            return Some(Fault::SensorStale {
+                misses: input.consecutive_misses,
+            });
+        }
+        if !input.fresh {
+            return self.check_deadlines();
+        }
+        if let Some(age_ns) = input.age_ns
+            && limits.sensor_max_age_ns > 0
+            && age_ns > limits.sensor_max_age_ns
+        {
+            return Some(Fault::SensorAge {
+                age_us: age_ns / 1_000,
+                limit_us: limits.sensor_max_age_ns / 1_000,
+            });
+        }
+        // Frozen encoder: every position and velocity bit-identical to the previous fresh
+        // frame while a velocity is reported (a moving joint cannot repeat its position).
+        let mut repeated = self.have_previous;
+        let mut qd_max = 0.0_f64;
+        for joint_idx in 0..n {
+            let (q, qd) = (frame.q_rad[joint_idx], frame.qd_rad_s[joint_idx]);
+            repeated &= q.to_bits() == self.previous_q_bits[joint_idx]
+                && qd.to_bits() == self.previous_qd_bits[joint_idx];
+            qd_max = qd_max.max(qd.abs());
+            self.previous_q_bits[joint_idx] = q.to_bits();
+            self.previous_qd_bits[joint_idx] = qd.to_bits();
+        }
+        self.have_previous = true;
+        if repeated && qd_max >= limits.encoder_frozen_min_velocity_rad_s {
+            self.frozen_frames = self.frozen_frames.saturating_add(1);
+        } else {
+            self.frozen_frames = 0;
+        }
+        if limits.encoder_frozen_cycles > 0 && self.frozen_frames >= limits.encoder_frozen_cycles {
+            return Some(Fault::EncoderFrozen {
+                frames: self.frozen_frames,
+                qd_rad_s: qd_max,
+            });
+        }
+        if frame.plant_status & PLANT_FAULT != 0
+            || frame.joint_status[..n]
+                .iter()
+                .any(|status| status & JOINT_STATUS_FAULT != 0)
+        {
+            return Some(Fault::PlantFault {
+                plant_status: frame.plant_status,
+            });
+        }
+        for joint_idx in 0..n {
+            let q = frame.q_rad[joint_idx];
+            let (min_rad, max_rad) = (limits.q_min_rad[joint_idx], limits.q_max_rad[joint_idx]);
+            if q < min_rad || q > max_rad {
+                return Some(Fault::PositionLimit {
+                    joint: joint_idx as u8,
+                    q_rad: q,
+                    min_rad,
+                    max_rad,
+                });
+            }
+        }
+        for joint_idx in 0..n {
+            let qd = frame.qd_rad_s[joint_idx];
+            let limit_rad_s = limits.qd_max_rad_s[joint_idx];
+            if qd.abs() > limit_rad_s {
+                return Some(Fault::VelocityLimit {
+                    joint: joint_idx as u8,
+                    qd_rad_s: qd,
+                    limit_rad_s,
+                });
+            }
+        }
+        self.check_deadlines()
+    }
+
+    fn check_deadlines(&self) -> Option<Fault> {
+        let limits = &self.limits;
+        if limits.deadline_misses > 0 && self.deadline_count >= limits.deadline_misses {
+            Some(Fault::DeadlineMisses {
+                missed: self.deadline_count,
+                window: limits.deadline_window_cycles,
+            })
+        } else {
+            None
+        }
+    }
+
+    /// The output monitors, after a control step: non-finite torque, following error, torque
+    /// saturation (counted per joint over consecutive steps).
+    pub fn check_output(
+        &mut self,
+        e_rad: &[f64; MAX_JOINTS],
+        tau_nm: &[f64; MAX_JOINTS],
+        saturated_mask: u32,
+    ) -> Option<Fault> {
+        let limits = self.limits;
+        let n = limits.n_joints;
+        for joint_idx in 0..n {
+            if !tau_nm[joint_idx].is_finite() {
+                return Some(Fault::NonFiniteTorque {
+                    joint: joint_idx as u8,
+                });
+            }
+        }
+        let mut fault = None;
+        for joint_idx in 0..n {
+            let saturated = saturated_mask & (1 << joint_idx) != 0;
+            let count = &mut self.saturated_cycles[joint_idx];
+            *count = if saturated {
+                count.saturating_add(1)
+            } else {
+                0
+            };
+            if fault.is_none()
+                && limits.torque_saturation_cycles > 0
+                && *count >= limits.torque_saturation_cycles
+            {
+                fault = Some(Fault::TorqueSaturated {
+                    joint: joint_idx as u8,
+                    cycles: *count,
+                });
+            }
+        }
+        for joint_idx in 0..n {
+            let e = e_rad[joint_idx];
+            let limit_rad = limits.following_error_rad[joint_idx];
+            // A NaN error is a fault too.
+            if e.is_nan() || e.abs() > limit_rad {
+                return Some(Fault::FollowingError {
+                    joint: joint_idx as u8,
+                    e_rad: e,
+                    limit_rad,
+                });
+            }
+        }
+        fault
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    fn limits() -> SafetyLimits {
+        let mut limits = SafetyLimits::minimal(2, 3);
+        limits.sensor_max_age_ns = 5_000_000;
+        limits.encoder_frozen_cycles = 2;
+        limits.encoder_frozen_min_velocity_rad_s = 0.01;
+        limits.q_min_rad[..2].copy_from_slice(&[-1.0, -1.0]);
+        limits.q_max_rad[..2].copy_from_slice(&[1.0, 1.0]);
+        limits.qd_max_rad_s[..2].copy_from_slice(&[2.0, 2.0]);
+        limits.following_error_rad[..2].copy_from_slice(&[0.1, 0.1]);
+        limits.torque_saturation_cycles = 3;
+        limits.deadline_misses = 2;
+        limits.deadline_window_cycles = 4;
+        limits
+    }
+
+    fn frame(q0: f64, qd0: f64) -> SensorFrame {
+        let mut frame = SensorFrame::new(2);
+        frame.q_rad[0] = q0;
+        frame.qd_rad_s[0] = qd0;
+        frame
+    }
+
+    fn input(frame: &SensorFrame) -> SensingInput<'_> {
+        SensingInput {
+            fresh: true,
+            frame,
+            consecutive_misses: 0,
+            armed: true,
+            age_ns: Some(100_000),
+            overrun_last_cycle: false,
+            backend: None,
+        }
+    }
+
+    #[test]
+    fn good_frames_pass() {
+        let mut monitors = Monitors::new(limits());
+        for step in 0..10 {
+            let frame = frame(0.01 * step as f64, 0.5);
+            assert_eq!(monitors.check_sensing(&input(&frame)), None);
+        }
+    }
+
+    #[test]
+    fn header_nan_and_age() {
+        let mut monitors = Monitors::new(limits());
+        let mut bad = frame(0.0, 0.0);
+        bad.header.n_joints = 3;
+        assert_eq!(
+            monitors.check_sensing(&input(&bad)),
+            Some(Fault::AbiMismatch)
+        );
+        let mut nan = frame(0.0, 0.0);
+        nan.qd_rad_s[1] = f64::INFINITY;
+        let fault = monitors.check_sensing(&input(&nan)).unwrap();
+        assert_eq!(fault, Fault::NonFiniteSensor { joint: 1 });
+        assert_eq!(fault.code(), FAULT_NON_FINITE);
+        assert_eq!(fault.reaction(), Reaction::TorqueOff);
+        let old = frame(0.0, 0.0);
+        let fault = monitors
+            .check_sensing(&SensingInput {
+                age_ns: Some(6_000_000),
+                ..input(&old)
+            })
+            .unwrap();
+        assert_eq!(fault.code(), FAULT_SENSOR_STALE);
+        // Lockstep has no age.
+        assert_eq!(
+            monitors.check_sensing(&SensingInput {
+                age_ns: None,
+                ..input(&old)
+            }),
+            None
+        );
+    }
+
+    #[test]
+    fn misses_trip_only_when_armed() {
+        let mut monitors = Monitors::new(limits());
+        let frame = frame(0.0, 0.0);
+        let missed = |misses, armed| SensingInput {
+            fresh: false,
+            consecutive_misses: misses,
+            armed,
+            ..input(&frame)
+        };
+        assert_eq!(monitors.check_sensing(&missed(2, true)), None);
+        assert_eq!(monitors.check_sensing(&missed(9, false)), None);
+        assert_eq!(
+            monitors.check_sensing(&missed(3, true)),
+            Some(Fault::SensorStale { misses: 3 })
+        );
+    }
+
+    #[test]
+    fn frozen_encoder_trips_after_the_configured_frames_only_while_moving() {
+        let mut monitors = Monitors::new(limits());
+        let moving = frame(0.2, 0.5);
+        assert_eq!(monitors.check_sensing(&input(&moving)), None);
+        assert_eq!(monitors.check_sensing(&input(&moving)), None); // 1 repeat
+        let fault = monitors.check_sensing(&input(&moving)).unwrap(); // 2 repeats
+        assert_eq!(fault.code(), FAULT_ENCODER_FROZEN);
+        // At rest a repeated frame is normal.
+        let mut monitors = Monitors::new(limits());
+        let rest = frame(0.2, 0.0);
+        for _ in 0..10 {
+            assert_eq!(monitors.check_sensing(&input(&rest)), None);
+        }
+    }
+
+    #[test]
+    fn limits_plant_fault_and_backend() {
+        let mut monitors = Monitors::new(limits());
+        let fault = monitors.check_sensing(&input(&frame(1.5, 0.0))).unwrap();
+        assert_eq!(fault.code(), FAULT_LIMIT_EXCEEDED);
+        assert_eq!(fault.reaction(), Reaction::ControlledStop);
+        let fault = monitors.check_sensing(&input(&frame(0.0, -2.5))).unwrap();
+        assert_eq!(fault.code(), FAULT_VELOCITY_LIMIT);
+        let mut plant = frame(0.0, 0.0);
+        plant.joint_status[1] = JOINT_STATUS_FAULT;
+        assert_eq!(
+            monitors.check_sensing(&input(&plant)).unwrap().code(),
+            FAULT_PLANT
+        );
+        let fault = monitors
+            .check_sensing(&SensingInput {
+                backend: Some(BackendFault::BusOff),
+                ..input(&frame(0.3, 0.0))
+            })
+            .unwrap();
+        assert_eq!(fault.code(), FAULT_BACKEND);
+        assert_eq!(fault.reaction(), Reaction::TorqueOff);
+        assert_eq!(fault.to_string(), "CAN bus-off");
+    }
+
+    #[test]
+    fn deadline_misses_m_of_k() {
+        let mut monitors = Monitors::new(limits());
+        let frame = frame(0.0, 0.0);
+        let cycle = |monitors: &mut Monitors, overrun| {
+            monitors.check_sensing(&SensingInput {
+                overrun_last_cycle: overrun,
+                ..input(&frame)
+            })
+        };
+        // 1 of 4, then the window slides past it.
+        assert_eq!(cycle(&mut monitors, true), None);
+        for _ in 0..4 {
+            assert_eq!(cycle(&mut monitors, false), None);
+        }
+        assert_eq!(cycle(&mut monitors, true), None);
+        assert_eq!(cycle(&mut monitors, false), None);
+        let fault = cycle(&mut monitors, true).unwrap();
+        assert_eq!(
+            fault,
+            Fault::DeadlineMisses {
+                missed: 2,
+                window: 4
+            }
+        );
+    }
+
+    #[test]
+    fn output_monitors() {
+        let mut monitors = Monitors::new(limits());
+        let zero = [0.0; MAX_JOINTS];
+        let mut tau = zero;
+        tau[1] = f64::NAN;
+        assert_eq!(
+            monitors.check_output(&zero, &tau, 0),
+            Some(Fault::NonFiniteTorque { joint: 1 })
+        );
+        let mut e = zero;
+        e[0] = -0.2;
+        let fault = monitors.check_output(&e, &zero, 0).unwrap();
+        assert_eq!(fault.code(), FAULT_FOLLOWING_ERROR);
+        assert!(fault.to_string().contains("joint 0"), "{fault}");
+        e[0] = f64::NAN;
+        assert!(monitors.check_output(&e, &zero, 0).is_some());
+        assert_eq!(monitors.check_output(&zero, &zero, 0b10), None);
+        assert_eq!(monitors.check_output(&zero, &zero, 0b10), None);
+        assert_eq!(
+            monitors.check_output(&zero, &zero, 0b10),
+            Some(Fault::TorqueSaturated {
+                joint: 1,
+                cycles: 3
+            })
+        );
+        assert_eq!(monitors.check_output(&zero, &zero, 0), None);
+    }
+}

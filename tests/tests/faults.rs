@@ -1,0 +1,552 @@
+//! Fault injection with real processes over iceoryx2 (lockstep, so that cycles are exact):
+//! plant-sim SIGKILLed and SIGSTOPped, a NaN and a frozen encoder injected by the plant
+//! (`serve --inject`), a disturbance beyond the following-error limit, and a client E-stop.
+//! For each: the fault code appears within 3 telemetry cycles of the onset (counted in the
+//! `--telemetry-csv` rows, not in wall time), the daemon stays alive, its flight-recorder file
+//! holds the onset; after ResetFault the daemon is Ready without a jump (q_des = q, zero
+//! torque on the re-arming cycle) and the `--trajectory` runs again.
+
+#![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+use nix::sys::signal::Signal;
+use tdcim_shm_types::*;
+use tdcim_tests::*;
+
+const SCENARIO: &str = "scenarios/paper-scara-circle.toml";
+/// Telemetry flag of a cycle without a fresh sensor frame.
+const FLAG_SENSOR_MISS: u64 = 1 << 3;
+/// The following-error limit of the test configuration, rad.
+const FOLLOWING_ERROR_RAD: f64 = 0.1;
+/// The detection bound of the issue, telemetry cycles after the onset.
+const MAX_DETECTION_CYCLES: u64 = 3;
+
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// The paper config with a 3-cycle sensor-loss limit, a short lockstep wait, a tight
+/// following-error limit and the recorder in the test's directory.
+fn test_config(dir: &TempDir) -> PathBuf {
+    let text = std::fs::read_to_string(workspace_root().join("daemon/config/paper-scara.toml"))
+        .expect("read config");
+    let text = text.replace(
+        "sensor_timeout_cycles = 10",
+        "sensor_timeout_cycles = 3\nlockstep_timeout_ms = 500",
+    );
+    let text = format!(
+        "{text}\n[safety]\nfollowing_error_rad = {FOLLOWING_ERROR_RAD}\n\n[recorder]\ndir = \"{}\"\nwindow_s = 2.0\npost_s = 0.2\n",
+        dir.path().join("recordings").display()
+    );
+    let path = dir.path().join("tdcimd.toml");
+    std::fs::write(&path, text).expect("write config");
+    path
+}
+
+struct Rig {
+    dir: TempDir,
+    instance: String,
+    plant: ChildGuard,
+    daemon: ChildGuard,
+    csv: PathBuf,
+    client: Client,
+}
+
+fn spawn_plant(dir: &TempDir, instance: &str, inject: &[&str], name: &str) -> ChildGuard {
+    let mut args = vec!["serve", SCENARIO, "--lockstep", "--instance", instance];
+    for injection in inject {
+        args.push("--inject");
+        args.push(injection);
+    }
+    ChildGuard::spawn(name, &bin_dir().join("tdcim-plant-sim"), &args, dir.path())
+}
+
+fn start(test: &str, inject: &[&str]) -> Rig {
+    let dir = TempDir::new(&format!("faults-{test}"));
+    let instance = instance(&format!("f{test}"));
+    let config = test_config(&dir).display().to_string();
+    let csv = dir.path().join("daemon.csv");
+    let csv_text = csv.display().to_string();
+    let plant = spawn_plant(&dir, &instance, inject, "plant");
+    let daemon = ChildGuard::spawn(
+        "daemon",
+        &bin_dir().join("tdcimd"),
+        &[
+            "--config",
+            &config,
+            "--lockstep",
+            "--trajectory",
+            SCENARIO,
+            "--instance",
+            &instance,
+            "--telemetry-csv",
+            &csv_text,
+        ],
+        dir.path(),
+    );
+    let client = Client::connect(&instance, &daemon);
+    Rig {
+        dir,
+        instance,
+        plant,
+        daemon,
+        csv,
+        client,
+    }
+}
+
+/// A minimal control-channel client (the daemon's request-response service).
+struct Client {
+    _node: Node<ipc::Service>,
+    client: iceoryx2::port::client::Client<ipc::Service, ClientRequest, (), ClientResponse, ()>,
+    next_id: u32,
+}
+
+impl Client {
+    fn connect(instance: &str, daemon: &ChildGuard) -> Client {
+        set_log_level(LogLevel::Error);
+        let node = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .unwrap();
+        let name = service_name(instance, CONTROL_SERVICE).unwrap();
+        let name: ServiceName = name.as_str().try_into().unwrap();
+        let mut service = None;
+        let found = wait_until(Duration::from_secs(20), || {
+            service = node
+                .service_builder(&name)
+                .request_response::<ClientRequest, ClientResponse>()
+                .open()
+                .ok();
+            service.is_some()
+        });
+        assert!(found, "no control service:\n{}", daemon.stderr());
+        let client = service.unwrap().client_builder().create().unwrap();
+        Client {
+            _node: node,
+            client,
+            next_id: 1,
+        }
+    }
+
+    /// Sends one request and waits (bounded) for its response; resent if unanswered (a
+    /// request sent before the daemon's server port exists is never answered).
+    fn request(&mut self, kind: RequestKind) -> ClientResponse {
+        for _attempt in 0..10 {
+            self.next_id += 1;
+            let request = ClientRequest::new(kind, self.next_id, 2);
+            let pending = self.client.send_copy(request).unwrap();
+            let mut response = None;
+            wait_until(Duration::from_secs(1), || {
+                if let Ok(Some(sample)) = pending.receive() {
+                    response = Some(*sample.payload());
+                }
+                response.is_some()
+            });
+            if let Some(response) = response {
+                return response;
+            }
+        }
+        panic!("no response to {kind:?}");
+    }
+
+    fn status(&mut self) -> StatusReport {
+        self.request(RequestKind::Status).status
+    }
+
+    /// Waits until the loop holds or runs (lockstep finishes the 4.5 s circle in a fraction of
+    /// a second, so either may be seen).
+    fn wait_armed(&mut self) {
+        let mut last = StatusReport::zeroed();
+        let armed = wait_until(Duration::from_secs(15), || {
+            last = self.status();
+            last.state == STATE_READY || last.state == STATE_RUNNING
+        });
+        assert!(armed, "not armed: state {}", state_name(last.state));
+    }
+
+    /// Waits until the daemon reports `state` (and `fault_code`, if given).
+    fn wait_state(&mut self, state: u32, fault_code: Option<u32>, what: &str) -> StatusReport {
+        let mut last = StatusReport::zeroed();
+        let reached = wait_until(Duration::from_secs(15), || {
+            last = self.status();
+            last.state == state && fault_code.is_none_or(|code| last.fault_code == code)
+        });
+        assert!(
+            reached,
+            "{what}: state {} fault {} instead of {} / {fault_code:?}",
+            state_name(last.state),
+            fault_name(last.fault_code),
+            state_name(state)
+        );
+        last
+    }
+}
+
+/// The recorder file named in the status (the gateway sees the fault a few records after the
+/// RT thread), once it is written (renamed from `.tmp`).
+fn recorder_file(client: &mut Client, status: &StatusReport, dir: &Path) -> PathBuf {
+    let mut path = PathBuf::from(status.recorder_path());
+    wait_until(Duration::from_secs(10), || {
+        if path.as_os_str().is_empty() {
+            path = PathBuf::from(client.status().recorder_path());
+        }
+        !path.as_os_str().is_empty()
+    });
+    assert!(
+        path.starts_with(dir.join("recordings")),
+        "recorder path {path:?}"
+    );
+    assert!(
+        wait_until(Duration::from_secs(10), || path.exists()),
+        "{} was not written",
+        path.display()
+    );
+    path
+}
+
+struct Outcome {
+    fault_cycle: u64,
+    onset_cycle: u64,
+}
+
+/// Ends both processes (SIGTERM; the plant may be gone) and reads the daemon's CSV.
+fn finish(rig: &mut Rig) -> Csv {
+    rig.daemon.signal(Signal::SIGTERM);
+    let status = rig.daemon.wait_timeout(Duration::from_secs(10));
+    assert!(
+        status.is_some_and(|status| status.success()),
+        "the daemon did not exit cleanly: {status:?}\n{}",
+        rig.daemon.stderr()
+    );
+    rig.plant.signal(Signal::SIGTERM);
+    let _ = rig.plant.wait_timeout(Duration::from_secs(5));
+    Csv::read(&rig.csv)
+}
+
+fn column_u64(csv: &Csv, row: &[String], name: &str) -> u64 {
+    row[csv.column(name)].parse::<f64>().unwrap_or(f64::NAN) as u64
+}
+
+/// The fault row (first row in Fault) and the onset row chosen by `onset`.
+fn outcome(csv: &Csv, fault_code: u32, onset: impl Fn(&Csv, &[String]) -> bool) -> Outcome {
+    let state = csv.column("state");
+    let fault_idx = csv
+        .rows
+        .iter()
+        .position(|row| row[state] == "4")
+        .expect("no fault row");
+    let fault_row = &csv.rows[fault_idx];
+    assert_eq!(
+        column_u64(csv, fault_row, "fault_code"),
+        u64::from(fault_code),
+        "fault code"
+    );
+    let onset_row = csv.rows[..=fault_idx]
+        .iter()
+        .find(|row| onset(csv, row))
+        .expect("no onset row before the fault");
+    Outcome {
+        fault_cycle: column_u64(csv, fault_row, "cycle"),
+        onset_cycle: column_u64(csv, onset_row, "cycle"),
+    }
+}
+
+/// The re-arming cycle is bumpless, and the trajectory ran again after it.
+fn check_rearm_and_rerun(csv: &Csv) {
+    let state = csv.column("state");
+    let fault_idx = csv.rows.iter().position(|row| row[state] == "4").unwrap();
+    let reset_idx = fault_idx
+        + csv.rows[fault_idx..]
+            .iter()
+            .position(|row| row[state] == "1")
+            .expect("never Ready after the fault");
+    let reset_row = &csv.rows[reset_idx];
+    for joint in ["shoulder", "elbow"] {
+        let q: f64 = reset_row[csv.column(&format!("q_rad_{joint}"))]
+            .parse()
+            .unwrap();
+        let q_des: f64 = reset_row[csv.column(&format!("q_des_rad_{joint}"))]
+            .parse()
+            .unwrap();
+        let tau: f64 = reset_row[csv.column(&format!("tau_nm_{joint}"))]
+            .parse()
+            .unwrap();
+        assert_eq!(q_des.to_bits(), q.to_bits(), "{joint}: reference jumped");
+        assert_eq!(tau, 0.0, "{joint}: torque jumped on re-arming");
+    }
+    let n_running = csv.rows[reset_idx..]
+        .iter()
+        .filter(|row| row[state] == "2")
+        .count();
+    assert!(
+        n_running > 100,
+        "only {n_running} running cycles after reset"
+    );
+    assert!(
+        !csv.rows[reset_idx..].iter().any(|row| row[state] == "4"),
+        "faulted again after reset"
+    );
+}
+
+/// The recorder file holds the onset cycle.
+fn check_recording(path: &Path, onset_cycle: u64) {
+    let recording = Csv::read(path);
+    assert!(recording.header[0] == "t_s" && recording.header.contains(&"chatter_rms_nm".into()));
+    let cycle = recording.column("cycle");
+    assert!(
+        recording
+            .rows
+            .iter()
+            .any(|row| row[cycle].parse::<u64>().ok() == Some(onset_cycle)),
+        "{} does not hold the onset cycle {onset_cycle}",
+        path.display()
+    );
+}
+
+fn reset_and_restart(rig: &mut Rig) {
+    // The RT thread takes ResetFault only in a cycle with a valid fresh frame: retry.
+    let reset = wait_until(Duration::from_secs(15), || {
+        if rig.client.status().state == STATE_READY {
+            return true;
+        }
+        let _ = rig.client.request(RequestKind::ResetFault);
+        wait_until(Duration::from_millis(500), || {
+            rig.client.status().state == STATE_READY
+        })
+    });
+    assert!(reset, "ResetFault refused:\n{}", rig.daemon.stderr());
+    let response = rig.client.request(RequestKind::Start);
+    assert!(response.is_accepted(), "Start: {}", response.message());
+    let start_cycle = response.status.cycle;
+    let mut last = StatusReport::zeroed();
+    let ran = wait_until(Duration::from_secs(15), || {
+        last = rig.client.status();
+        last.state == STATE_RUNNING
+            || last.state == STATE_READY && last.cycle > start_cycle + 4_000
+            || last.state == STATE_FAULT
+    });
+    assert!(
+        ran && last.state != STATE_FAULT,
+        "after Start: state {} fault {}:\n{}",
+        state_name(last.state),
+        fault_name(last.fault_code),
+        rig.daemon.stderr()
+    );
+    // Let a part of the lap run (counted in cycles: a loaded machine slows lockstep down).
+    wait_until(Duration::from_secs(15), || {
+        rig.client.status().cycle > start_cycle + 500
+    });
+}
+
+fn report(what: &str, outcome: &Outcome) {
+    let cycles = outcome.fault_cycle - outcome.onset_cycle;
+    println!(
+        "{what}: onset cycle {}, fault cycle {} ({cycles} cycles)",
+        outcome.onset_cycle, outcome.fault_cycle
+    );
+    assert!(
+        cycles <= MAX_DETECTION_CYCLES,
+        "{what}: detected {cycles} cycles after the onset"
+    );
+}
+
+/// The sensor-loss onset: the first cycle of the streak of misses that ends in the fault.
+fn miss_streak_outcome(csv: &Csv) -> Outcome {
+    let state = csv.column("state");
+    let fault_idx = csv.rows.iter().position(|row| row[state] == "4").unwrap();
+    assert_eq!(
+        column_u64(csv, &csv.rows[fault_idx], "fault_code"),
+        u64::from(FAULT_SENSOR_STALE)
+    );
+    let mut onset_idx = fault_idx;
+    while onset_idx > 0
+        && column_u64(csv, &csv.rows[onset_idx - 1], "flags") & FLAG_SENSOR_MISS != 0
+    {
+        onset_idx -= 1;
+    }
+    Outcome {
+        fault_cycle: column_u64(csv, &csv.rows[fault_idx], "cycle"),
+        onset_cycle: column_u64(csv, &csv.rows[onset_idx], "cycle"),
+    }
+}
+
+#[test]
+fn plant_injects_nan() {
+    let _serial = serial();
+    let mut rig = start("nan", &["nan-at-cycle=1200"]);
+    let status = rig
+        .client
+        .wait_state(STATE_FAULT, Some(FAULT_NON_FINITE), "NaN");
+    let recording = recorder_file(&mut rig.client, &status, rig.dir.path());
+    assert!(rig.daemon.is_running());
+    reset_and_restart(&mut rig);
+    let csv = finish(&mut rig);
+    let outcome = outcome(&csv, FAULT_NON_FINITE, |csv, row| {
+        column_u64(csv, row, "sensor_seq") >= 1200
+    });
+    report("NaN sensing", &outcome);
+    check_recording(&recording, outcome.onset_cycle);
+    check_rearm_and_rerun(&csv);
+    // Torque off at once: the fault cycle sends zero torque.
+    let state = csv.column("state");
+    let fault_row = csv.rows.iter().find(|row| row[state] == "4").unwrap();
+    assert_eq!(fault_row[csv.column("tau_nm_shoulder")], "0");
+}
+
+#[test]
+fn plant_freezes_the_encoder() {
+    let _serial = serial();
+    let mut rig = start("freeze", &["freeze-encoder-at=1500+100"]);
+    let status = rig
+        .client
+        .wait_state(STATE_FAULT, Some(FAULT_ENCODER_FROZEN), "frozen encoder");
+    let recording = recorder_file(&mut rig.client, &status, rig.dir.path());
+    assert!(rig.daemon.is_running());
+    reset_and_restart(&mut rig);
+    let csv = finish(&mut rig);
+    let outcome = outcome(&csv, FAULT_ENCODER_FROZEN, |csv, row| {
+        column_u64(csv, row, "sensor_seq") >= 1500
+    });
+    report("frozen encoder", &outcome);
+    check_recording(&recording, outcome.onset_cycle);
+    check_rearm_and_rerun(&csv);
+}
+
+#[test]
+fn disturbance_beyond_the_following_error_limit() {
+    let _serial = serial();
+    let mut rig = start("disturbance", &["disturbance-nm=0:28@1500+500"]);
+    let status = rig
+        .client
+        .wait_state(STATE_FAULT, Some(FAULT_FOLLOWING_ERROR), "following error");
+    let recording = recorder_file(&mut rig.client, &status, rig.dir.path());
+    assert!(rig.daemon.is_running());
+    // The controlled stop runs, then torque off (the default).
+    let stopped = wait_until(Duration::from_secs(10), || {
+        rig.daemon.stderr().contains("fault reaction: stop at rest")
+    });
+    assert!(stopped, "no end of the stop:\n{}", rig.daemon.stderr());
+    // The push left the arm far from the circle's start, and a Start would make the
+    // reference jump there: a fresh plant (at the start) stands in for moving it back.
+    rig.plant.signal(Signal::SIGKILL);
+    let _ = rig.plant.wait_timeout(Duration::from_secs(5));
+    std::thread::sleep(Duration::from_millis(500));
+    rig.plant = spawn_plant(&rig.dir, &rig.instance, &[], "plant2");
+    reset_and_restart(&mut rig);
+    let csv = finish(&mut rig);
+    // Onset: the first cycle whose following error exceeds the limit.
+    let outcome = outcome(&csv, FAULT_FOLLOWING_ERROR, |csv, row| {
+        let e: f64 = row[csv.column("e_rad_shoulder")].parse().unwrap_or(0.0);
+        e.abs() > FOLLOWING_ERROR_RAD
+    });
+    let disturbance = outcome_cycle_of_seq(&csv, 1500);
+    println!(
+        "disturbance: pushed from cycle {disturbance}, error beyond the limit {} cycles later",
+        outcome.onset_cycle - disturbance
+    );
+    report("following error", &outcome);
+    check_recording(&recording, outcome.onset_cycle);
+    check_rearm_and_rerun(&csv);
+    // While the stop ran (sensing valid), torque stayed on: the fault cycle's torque is not 0.
+    let state = csv.column("state");
+    let in_fault: Vec<&Vec<String>> = csv.rows.iter().filter(|row| row[state] == "4").collect();
+    assert!(
+        in_fault[1][csv.column("tau_nm_shoulder")] != "0",
+        "no controlled stop"
+    );
+}
+
+fn outcome_cycle_of_seq(csv: &Csv, seq: u64) -> u64 {
+    let row = csv
+        .rows
+        .iter()
+        .find(|row| column_u64(csv, row, "sensor_seq") >= seq)
+        .unwrap();
+    column_u64(csv, row, "cycle")
+}
+
+#[test]
+fn client_estop() {
+    let _serial = serial();
+    let mut rig = start("estop", &[]);
+    rig.client.wait_armed();
+    let response = rig.client.request(RequestKind::EStop);
+    assert!(response.is_accepted());
+    let requested_at = response.status.cycle;
+    let status = rig
+        .client
+        .wait_state(STATE_FAULT, Some(FAULT_ESTOP), "E-stop");
+    let recording = recorder_file(&mut rig.client, &status, rig.dir.path());
+    reset_and_restart(&mut rig);
+    let csv = finish(&mut rig);
+    let outcome = outcome(&csv, FAULT_ESTOP, |csv, row| {
+        column_u64(csv, row, "cycle") >= requested_at
+    });
+    report("client E-stop", &outcome);
+    check_recording(&recording, outcome.onset_cycle);
+    check_rearm_and_rerun(&csv);
+}
+
+#[test]
+fn plant_stopped_with_sigstop() {
+    let _serial = serial();
+    let mut rig = start("sigstop", &[]);
+    rig.client.wait_armed();
+    rig.plant.signal(Signal::SIGSTOP);
+    let status = rig
+        .client
+        .wait_state(STATE_FAULT, Some(FAULT_SENSOR_STALE), "SIGSTOP");
+    let recording = recorder_file(&mut rig.client, &status, rig.dir.path());
+    assert!(rig.daemon.is_running());
+    rig.plant.signal(Signal::SIGCONT);
+    reset_and_restart(&mut rig);
+    let csv = finish(&mut rig);
+    let outcome = miss_streak_outcome(&csv);
+    report("plant SIGSTOP", &outcome);
+    check_recording(&recording, outcome.onset_cycle);
+    check_rearm_and_rerun(&csv);
+}
+
+#[test]
+fn plant_killed_with_sigkill() {
+    let _serial = serial();
+    let mut rig = start("sigkill", &[]);
+    rig.client.wait_armed();
+    rig.plant.signal(Signal::SIGKILL);
+    assert!(rig.plant.wait_timeout(Duration::from_secs(5)).is_some());
+    let status = rig
+        .client
+        .wait_state(STATE_FAULT, Some(FAULT_SENSOR_STALE), "SIGKILL");
+    let recording = recorder_file(&mut rig.client, &status, rig.dir.path());
+    assert!(rig.daemon.is_running());
+    // A new plant takes over; reset and run again.
+    rig.plant = spawn_plant(&rig.dir, &rig.instance, &[], "plant2");
+    reset_and_restart(&mut rig);
+    let csv = finish(&mut rig);
+    let outcome = miss_streak_outcome(&csv);
+    report("plant SIGKILL", &outcome);
+    check_recording(&recording, outcome.onset_cycle);
+    check_rearm_and_rerun(&csv);
+}
+
+#[test]
+fn dump_request_writes_the_window() {
+    let _serial = serial();
+    let mut rig = start("dump", &[]);
+    rig.client.wait_armed();
+    let response = rig.client.request(RequestKind::Dump);
+    assert!(response.is_accepted(), "{}", response.message());
+    let path = recorder_file(&mut rig.client, &response.status, rig.dir.path());
+    assert!(response.message().contains(path.to_str().unwrap()));
+    let recording = Csv::read(&path);
+    assert!(recording.rows.len() > 100, "{} rows", recording.rows.len());
+    let _ = finish(&mut rig);
+}
