@@ -252,7 +252,7 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
     publisher
         .send_copy(frames.frame)
         .map_err(iox("publish the first sensor frame"))?;
-    round_trips.published(frames.frame.seq, Instant::now());
+    // The first frame waits for a daemon to start: it is not a round trip, so not recorded.
     eprintln!(
         "tdcim-plant-sim serve: {} ({} joints), {} mode, instance `{}`, drive watchdog {} ms",
         scenario.name,
