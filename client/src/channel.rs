@@ -67,7 +67,10 @@ pub fn client_node(name: &str, handle_signals: bool) -> anyhow::Result<Node<ipc:
 /// Whether this user may not enter the iceoryx2 root path: the installed one,
 /// `/run/tdcim`, is `tdcim:tdcim 0770`, so only members of group `tdcim` get in.
 fn root_path_denied() -> bool {
-    let root_path = iceoryx2::config::Config::global_config().global.root_path().to_string();
+    let root_path = iceoryx2::config::Config::global_config()
+        .global
+        .root_path()
+        .to_string();
     matches!(
         std::fs::read_dir(&root_path),
         Err(error) if error.kind() == std::io::ErrorKind::PermissionDenied

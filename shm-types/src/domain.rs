@@ -37,10 +37,17 @@ pub fn setup_domain() -> Result<Option<PathBuf>, String> {
 }
 
 fn load(path: &Path) -> Result<(), String> {
-    let text = path.to_str().ok_or_else(|| "configuration path is not UTF-8".to_string())?;
+    let text = path
+        .to_str()
+        .ok_or_else(|| "configuration path is not UTF-8".to_string())?;
     let file_path = FilePath::new(text.as_bytes())
         .map_err(|error| std::format!("{}: invalid path: {error:?}", path.display()))?;
     Config::setup_global_config_from_file(&file_path)
         .map(|_| ())
-        .map_err(|error| std::format!("{}: cannot load the iceoryx2 configuration: {error:?}", path.display()))
+        .map_err(|error| {
+            std::format!(
+                "{}: cannot load the iceoryx2 configuration: {error:?}",
+                path.display()
+            )
+        })
 }

@@ -37,9 +37,9 @@
 extern crate std;
 
 mod command;
+mod control_channel;
 #[cfg(feature = "std")]
 mod domain;
-mod control_channel;
 mod header;
 mod sensor;
 mod service;
@@ -52,9 +52,9 @@ mod layout_tests;
 mod tests;
 
 pub use command::*;
+pub use control_channel::*;
 #[cfg(feature = "std")]
 pub use domain::*;
-pub use control_channel::*;
 pub use header::*;
 pub use sensor::*;
 pub use service::*;
