@@ -61,7 +61,8 @@ pub struct MasterConfig {
     /// fault: a heartbeat the drive produced just before it processed the NMT start can
     /// reach the master after the start was sent. It ends early for a node once that node
     /// reports Operational (heartbeat) or sends a PDO; a boot-up or Stopped heartbeat is a
-    /// fault even within it.
+    /// fault even within it. Missing TPDOs of a node not yet heard operational are not
+    /// counted within it either (a drive may process the NMT start after the first SYNC).
     pub nmt_start_grace_ns: u64,
 }
 
@@ -993,7 +994,6 @@ impl Master {
     /// since the last SYNC, counts misses, checks drive states, and moves Enabling →
     /// Operational when every axis is enabled.
     pub fn collect_feedback(&mut self, now_ns: u64) -> MasterStatus {
-        let _ = now_ns;
         if !self.cyclic() {
             return self.status();
         }
@@ -1043,6 +1043,9 @@ impl Master {
                         }
                     }
                 }
+            } else if self.in_start_grace(axis_idx, now_ns) {
+                // Right after NMT start a drive may not have processed the start before the
+                // first SYNCs: not a miss until it was heard operational or the grace ended.
             } else {
                 feedback.missed_cycles = feedback.missed_cycles.saturating_add(1);
                 if feedback.missed_cycles >= self.config.max_missed_tpdo_cycles
@@ -1273,6 +1276,32 @@ mod tests {
         ));
         bus.run_cycle(&[0.0, 0.0]);
         assert_eq!(bus.master.phase(), MasterPhase::Stopped);
+    }
+
+    #[test]
+    fn missing_tpdos_right_after_nmt_start_are_not_counted_within_the_grace() {
+        let mut bus = bus();
+        // Node 2 answers nothing for the first 5 cycles after NMT start.
+        bus.set_rule(0x182, crate::sim_bus::FaultRule::Drop);
+        run_to_enabling(&mut bus);
+        for _ in 0..5 {
+            bus.run_cycle(&[0.0, 0.0]);
+        }
+        assert_eq!(bus.master.fault(), None);
+        bus.clear_rule(0x182);
+        let n_cycles = bus.run_until(100, &[0.0, 0.0], |s| s.phase == MasterPhase::Operational);
+        assert!(n_cycles.is_some(), "{:?}", bus.master.status());
+        // Once heard, misses count again.
+        bus.set_rule(0x182, crate::sim_bus::FaultRule::Drop);
+        bus.run_cycle(&[0.0, 0.0]);
+        bus.run_cycle(&[0.0, 0.0]);
+        assert!(matches!(
+            bus.master.fault(),
+            Some(MasterFault::Axis(NodeFault {
+                fault: AxisFault::TpdoMissing { missed_cycles: 2 },
+                ..
+            }))
+        ));
     }
 
     fn bus_with_boot_up() -> InProcessBus {
