@@ -14,7 +14,7 @@ use std::time::Duration;
 
 use iceoryx2::prelude::*;
 use tdcim_control::spline::{JointSpline, SpliceTiming};
-use tdcim_control::trajectory::ReferenceSample;
+use tdcim_control::trajectory::{ReferenceSample, Trajectory};
 use tdcim_control::{ControllerConfig, ControllerKind, MAX_JOINTS, Nanos};
 use tdcim_shm_types::*;
 
@@ -42,6 +42,12 @@ pub struct GatewaySettings {
     pub telemetry_csv: Option<PathBuf>,
     /// Id of the trajectory given with `--trajectory` (0: none).
     pub cli_trajectory_id: u32,
+    /// The `--trajectory` reference (a Start with its id runs it again once an uploaded
+    /// trajectory replaced it).
+    pub cli_trajectory: Option<Trajectory>,
+    /// A Start runs only if every joint is this close to the trajectory's start, rad
+    /// (`trajectory.start_tolerance_rad`).
+    pub start_tolerance_rad: f64,
     /// Upload limits and staging.
     pub upload: Upload,
     /// How far ahead of the running trajectory's clock a splice takes effect, s.
@@ -192,6 +198,8 @@ pub fn run(
         n_joints,
         config: settings.controller_config,
         cli_trajectory_id: settings.cli_trajectory_id,
+        cli_trajectory: settings.cli_trajectory,
+        start_tolerance_rad: settings.start_tolerance_rad,
         upload: settings.upload,
         splice_lead_s: settings.splice_lead_s,
         period_s: settings.period_s,
@@ -271,6 +279,8 @@ struct ServerState {
     n_joints: usize,
     config: ControllerConfig,
     cli_trajectory_id: u32,
+    cli_trajectory: Option<Trajectory>,
+    start_tolerance_rad: f64,
     upload: Upload,
     splice_lead_s: f64,
     period_s: f64,
@@ -409,13 +419,37 @@ impl ServerState {
                         ));
                     }
                 }
+                // What the RT thread runs without a new slot: its active reference.
+                let active_id = match status.trajectory_id.load(Ordering::Relaxed) {
+                    0 => self.cli_trajectory_id,
+                    active_id => active_id,
+                };
                 if let Some(slot) = self.upload.take_committed_slot(id) {
                     self.hand_over(slot, Handover::Start, ends)?;
-                } else if !(id == 0 && status.trajectory_id.load(Ordering::Relaxed) != 0
-                    || id != 0
-                        && (id == self.cli_trajectory_id
-                            || id == status.trajectory_id.load(Ordering::Relaxed)))
+                } else if active_id != 0 && (id == 0 || id == active_id) {
+                    // The RT thread re-runs it from its start: refuse if that is not where the
+                    // arm is (the reference would jump there).
+                    let start = self.start_position(active_id);
+                    self.check_start(active_id, start)?;
+                } else if let Some(trajectory) = self.cli_trajectory
+                    && id == self.cli_trajectory_id
                 {
+                    // The `--trajectory` reference, replaced since by an upload: hand it over
+                    // again.
+                    let mut first = ReferenceSample::ZERO;
+                    trajectory.sample(0.0, &mut first);
+                    self.check_start(id, Some(first.q_rad))?;
+                    let Some(mut slot) = ends.idle_slots.pop() else {
+                        return Err((
+                            REJECT_BUSY,
+                            "every trajectory slot is in use; retry later".into(),
+                        ));
+                    };
+                    slot.reference = Reference::Scenario(trajectory);
+                    slot.trajectory_id = id;
+                    slot.n_points = 0;
+                    self.hand_over(slot, Handover::Start, ends)?;
+                } else {
                     return Err((
                         REJECT_INVALID_ARGUMENT,
                         format!("no committed trajectory with id {id}"),
@@ -469,6 +503,45 @@ impl ServerState {
                 )),
             },
         }
+    }
+
+    /// Where trajectory `id` (the RT thread's active reference) starts, if the gateway knows.
+    fn start_position(&self, id: u32) -> Option<[f64; MAX_JOINTS]> {
+        let mut first = ReferenceSample::ZERO;
+        if id == self.cli_trajectory_id {
+            self.cli_trajectory?.sample(0.0, &mut first);
+        } else {
+            let spline = self.mirror(id)?;
+            spline.sample(spline.start_t_s(), &mut first);
+        }
+        Some(first.q_rad)
+    }
+
+    /// A Start of a trajectory beginning at `start` is allowed only if every joint's measured
+    /// position is within `start_tolerance_rad` of it (otherwise the reference would jump).
+    fn check_start(&self, id: u32, start: Option<[f64; MAX_JOINTS]>) -> Result<(), (u32, String)> {
+        let Some(start) = start else {
+            return Err((
+                REJECT_INVALID_STATE,
+                format!("the start of trajectory {id} is unknown to the gateway; upload it again"),
+            ));
+        };
+        let names = self.upload.joint_names();
+        let tolerance = self.start_tolerance_rad;
+        for joint in 0..self.n_joints {
+            let distance = (start[joint] - self.last.q_rad[joint]).abs();
+            if distance.is_nan() || distance > tolerance {
+                let name = names.get(joint).map(String::as_str).unwrap_or("?");
+                return Err((
+                    REJECT_INVALID_STATE,
+                    format!(
+                        "joint {name}: trajectory {id} starts {distance:.4} rad from the measured \
+                         position (tolerance {tolerance} rad); move there first"
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// The first point of the committed trajectory `id` (0: any), if one is committed.

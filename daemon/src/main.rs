@@ -317,6 +317,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         .collect();
     let mut controller_config = config.controller_config();
     let mut initial = None;
+    let mut cli_trajectory = None;
     const CLI_TRAJECTORY_ID: u32 = 1;
     if let Some(path) = &cli.trajectory {
         let scenario = ScenarioTrajectory::load(path)?;
@@ -341,6 +342,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         controller_config
             .validate()
             .map_err(|error| anyhow::anyhow!("{}: controller: {error}", path.display()))?;
+        cli_trajectory = Some(scenario.trajectory);
         initial = Some(Box::new(ReferenceSlot {
             trajectory_id: CLI_TRAJECTORY_ID,
             n_points: 0,
@@ -469,6 +471,8 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         } else {
             0
         },
+        cli_trajectory,
+        start_tolerance_rad: config.trajectory.start_tolerance_rad,
         upload: Upload::new(
             UploadLimits {
                 joint_names: joint_names.clone(),

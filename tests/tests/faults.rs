@@ -4,7 +4,8 @@
 //! For each: the fault code appears within 3 telemetry cycles of the onset (counted in the
 //! `--telemetry-csv` rows, not in wall time), the daemon stays alive, its flight-recorder file
 //! holds the onset; after ResetFault the daemon is Ready without a jump (q_des = q, zero
-//! torque on the re-arming cycle) and the `--trajectory` runs again.
+//! torque on the re-arming cycle), its `--trajectory` is refused while the arm is away from its
+//! start, and after an uploaded move back to the start it runs again.
 
 #![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
 
@@ -159,6 +160,49 @@ impl Client {
 
     fn status(&mut self) -> StatusReport {
         self.request(RequestKind::Status).status
+    }
+
+    /// Sends `request` (its id set here) and waits (bounded) for the response.
+    fn call(&mut self, mut request: ClientRequest) -> ClientResponse {
+        self.next_id += 1;
+        request.request_id = self.next_id;
+        let pending = self.client.send_copy(request).unwrap();
+        let mut response = None;
+        wait_until(Duration::from_secs(10), || {
+            if let Ok(Some(sample)) = pending.receive() {
+                response = Some(*sample.payload());
+            }
+            response.is_some()
+        });
+        response.unwrap_or_else(|| panic!("no response to {:?}", request.validate()))
+    }
+
+    fn start_trajectory(&mut self, id: u32) -> ClientResponse {
+        let mut start = ClientRequest::new(RequestKind::Start, 0, 0);
+        start.trajectory_id = id;
+        self.call(start)
+    }
+
+    /// Uploads `points` as trajectory `id` and commits it (no flags); the commit's response.
+    fn upload(&mut self, id: u32, points: &[TrajPoint]) -> ClientResponse {
+        let mut begin = ClientRequest::new(RequestKind::UploadBegin, 0, 2);
+        begin.trajectory_id = id;
+        begin.total_points = points.len() as u32;
+        let response = self.call(begin);
+        assert!(response.is_accepted(), "begin: {}", response.message());
+        for (chunk_index, chunk) in points.chunks(MAX_POINTS_PER_CHUNK).enumerate() {
+            let mut request = ClientRequest::new(RequestKind::UploadChunk, 0, 2);
+            request.trajectory_id = id;
+            request.chunk_index = chunk_index as u32;
+            request.n_points = chunk.len() as u32;
+            request.points[..chunk.len()].copy_from_slice(chunk);
+            let response = self.call(request);
+            assert!(response.is_accepted(), "chunk: {}", response.message());
+        }
+        let mut commit = ClientRequest::new(RequestKind::UploadCommit, 0, 2);
+        commit.trajectory_id = id;
+        commit.total_points = points.len() as u32;
+        self.call(commit)
     }
 
     /// Waits until the loop holds or runs (lockstep finishes the 4.5 s circle in a fraction of
@@ -323,7 +367,45 @@ fn reset_and_restart(rig: &mut Rig) {
         })
     });
     assert!(reset, "ResetFault refused:\n{}", rig.daemon.stderr());
-    let response = rig.client.request(RequestKind::Start);
+    // The arm holds where the fault left it, away from the circle's start: Start of the
+    // `--trajectory` is refused until a move brings it back (the reference never jumps).
+    let held = held_position(&rig.instance);
+    let circle_start = trajectory_start();
+    let response = rig.client.start_trajectory(1);
+    let distance = (0..2)
+        .map(|joint| (held[joint] - circle_start[joint]).abs())
+        .fold(0.0, f64::max);
+    if distance > START_TOLERANCE_RAD {
+        assert!(
+            !response.is_accepted(),
+            "Start {distance} rad away accepted"
+        );
+        assert!(response.message().contains("move there first"));
+        let duration_s = (4.0 * distance).max(1.0);
+        let response = rig
+            .client
+            .upload(2, &p2p_points(held, circle_start, duration_s, 100.0));
+        assert!(response.is_accepted(), "move back: {}", response.message());
+        let response = rig.client.start_trajectory(2);
+        assert!(response.is_accepted(), "move back: {}", response.message());
+        let back = wait_until(Duration::from_secs(30), || {
+            let status = rig.client.status();
+            status.state == STATE_READY && status.trajectory_id == 2 || status.state == STATE_FAULT
+        });
+        assert!(
+            back && rig.client.status().state == STATE_READY,
+            "the move back did not end:\n{}",
+            rig.daemon.stderr()
+        );
+    } else {
+        // Close enough already (the SIGKILL/SIGSTOP cases hold the start): it was accepted.
+        assert!(response.is_accepted(), "Start: {}", response.message());
+    }
+    let response = if distance > START_TOLERANCE_RAD {
+        rig.client.start_trajectory(1)
+    } else {
+        response
+    };
     assert!(response.is_accepted(), "Start: {}", response.message());
     let start_cycle = response.status.cycle;
     let mut last = StatusReport::zeroed();
@@ -344,6 +426,66 @@ fn reset_and_restart(rig: &mut Rig) {
     wait_until(Duration::from_secs(15), || {
         rig.client.status().cycle > start_cycle + 500
     });
+}
+
+/// `trajectory.start_tolerance_rad` (the default).
+const START_TOLERANCE_RAD: f64 = 0.01;
+
+/// Where the scenario's circle starts.
+fn trajectory_start() -> [f64; 2] {
+    let scenario =
+        tdcimd::scenario::ScenarioTrajectory::load(&workspace_root().join(SCENARIO)).unwrap();
+    let mut first = tdcim_control::trajectory::ReferenceSample::ZERO;
+    scenario.trajectory.sample(0.0, &mut first);
+    [first.q_rad[0], first.q_rad[1]]
+}
+
+/// The position the daemon holds (`q_des` of its newest telemetry frame).
+fn held_position(instance: &str) -> [f64; 2] {
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let name = service_name(instance, TELEMETRY_SERVICE).unwrap();
+    let name: ServiceName = name.as_str().try_into().unwrap();
+    let service = node
+        .service_builder(&name)
+        .publish_subscribe::<TelemetryFrame>()
+        .open()
+        .unwrap();
+    let subscriber = service.subscriber_builder().create().unwrap();
+    let mut newest = None;
+    let mut n_frames = 0;
+    wait_until(Duration::from_secs(10), || {
+        while let Ok(Some(sample)) = subscriber.receive() {
+            newest = Some(*sample.payload());
+            n_frames += 1;
+        }
+        n_frames > 10
+    });
+    let frame = newest.expect("no telemetry");
+    assert_eq!(frame.state, STATE_READY, "not holding");
+    [frame.q_des_rad[0], frame.q_des_rad[1]]
+}
+
+/// Rest-to-rest quintic from `from` to `to` over `duration_s`, `rate_hz` knots.
+fn p2p_points(from: [f64; 2], to: [f64; 2], duration_s: f64, rate_hz: f64) -> Vec<TrajPoint> {
+    let n = (duration_s * rate_hz).round() as usize;
+    (0..=n)
+        .map(|idx| {
+            let s = idx as f64 / n as f64;
+            let shape = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s);
+            let rate = 30.0 * s * s * (1.0 - s) * (1.0 - s) / duration_s;
+            let mut point = TrajPoint::zeroed();
+            point.t_s = s * duration_s;
+            for joint in 0..2 {
+                point.q_rad[joint] = from[joint] + (to[joint] - from[joint]) * shape;
+                point.qd_rad_s[joint] = (to[joint] - from[joint]) * rate;
+            }
+            point.flags = POINT_FLAG_HAS_VELOCITY;
+            point
+        })
+        .collect()
 }
 
 fn report(what: &str, outcome: &Outcome) {
@@ -423,7 +565,7 @@ fn plant_freezes_the_encoder() {
 #[test]
 fn disturbance_beyond_the_following_error_limit() {
     let _serial = serial();
-    let mut rig = start("disturbance", &["disturbance-nm=0:28@1500+500"]);
+    let mut rig = start("disturbance", &["disturbance-nm=0:28@1500+150"]);
     let status = rig
         .client
         .wait_state(STATE_FAULT, Some(FAULT_FOLLOWING_ERROR), "following error");
@@ -434,12 +576,9 @@ fn disturbance_beyond_the_following_error_limit() {
         rig.daemon.stderr().contains("fault reaction: stop at rest")
     });
     assert!(stopped, "no end of the stop:\n{}", rig.daemon.stderr());
-    // The push left the arm far from the circle's start, and a Start would make the
-    // reference jump there: a fresh plant (at the start) stands in for moving it back.
-    rig.plant.signal(Signal::SIGKILL);
-    let _ = rig.plant.wait_timeout(Duration::from_secs(5));
-    std::thread::sleep(Duration::from_millis(500));
-    rig.plant = spawn_plant(&rig.dir, &rig.instance, &[], "plant2");
+    // The push (150 cycles; a longer one carries the torque-off arm past its soft limits)
+    // left the arm away from the circle's start: reset and move back before the circle runs
+    // again.
     reset_and_restart(&mut rig);
     let csv = finish(&mut rig);
     // Onset: the first cycle whose following error exceeds the limit.

@@ -476,3 +476,92 @@ fn starving_stream_decelerates_smoothly_to_hold() {
     let end_speed = ((q_des[b] - q_des[a]) / (t[b] - t[a])).abs();
     assert!(end_speed < 1e-3, "the stop ended at {end_speed} rad/s");
 }
+
+/// Start of the `--trajectory` reference is refused while the arm is away from its start (the
+/// reference would jump there), naming joint, distance and tolerance; after a move back to the
+/// start it runs.
+#[test]
+fn start_of_the_cli_trajectory_away_from_its_start_is_refused() {
+    let _serial = serial();
+    let dir = TempDir::new("start-away");
+    let bin = bin_dir();
+    let instance = instance("startaway");
+    let text = std::fs::read_to_string(workspace_root().join("daemon/config/paper-scara.toml"))
+        .unwrap()
+        .replace("sensor_timeout_cycles = 10", "sensor_timeout_cycles = 100");
+    let config = dir.path().join("tdcimd.toml");
+    std::fs::write(&config, text).unwrap();
+    let config_text = config.display().to_string();
+    let _plant = ChildGuard::spawn(
+        "plant",
+        &bin.join("tdcim-plant-sim"),
+        &["serve", SCENARIO, "--instance", &instance, "--lockstep"],
+        dir.path(),
+    );
+    let daemon = ChildGuard::spawn(
+        "daemon",
+        &bin.join("tdcimd"),
+        &[
+            "--config",
+            &config_text,
+            "--instance",
+            &instance,
+            "--lockstep",
+            "--trajectory",
+            SCENARIO,
+            "--no-autostart",
+        ],
+        dir.path(),
+    );
+    let mut channel = Channel::connect(&instance);
+    assert!(
+        channel.wait_state(STATE_READY, Duration::from_secs(30)),
+        "daemon not ready:\n{}",
+        daemon.stderr()
+    );
+    let circle = circle_points(100.0);
+    let start = [circle[0].q_rad[0], circle[0].q_rad[1]];
+    let away = [start[0], start[1] + 0.05];
+    // Move the elbow 0.05 rad off the circle's start, to rest.
+    let response = channel.upload(2, &p2p_points(start, away, 0.5, 100.0), UPLOAD_FLAG_QUEUE);
+    assert!(response.is_accepted(), "move away: {}", response.message());
+    let moved = wait_until(Duration::from_secs(30), || {
+        let status = channel.status();
+        status.state == STATE_READY && status.trajectory_id == 2
+    });
+    assert!(moved, "the move away did not end:\n{}", daemon.stderr());
+    let before = channel.status().cycle;
+    for id in [1, 0] {
+        let response = channel.start(id);
+        assert!(!response.is_accepted(), "Start {id} accepted 0.05 rad away");
+        assert_eq!(response.reject_code, REJECT_INVALID_STATE);
+        let message = response.message();
+        assert!(
+            message.contains("joint elbow")
+                && message.contains("0.05")
+                && message.contains("tolerance 0.01 rad"),
+            "message names joint, distance and tolerance: {message}"
+        );
+    }
+    // Still holding: nothing started.
+    let after = wait_until(Duration::from_secs(10), || {
+        channel.status().cycle > before + 200
+    });
+    assert!(after);
+    assert_eq!(channel.status().state, STATE_READY);
+    assert_eq!(channel.status().trajectory_id, 2);
+    // Back to the start; then the circle runs.
+    let response = channel.upload(3, &p2p_points(away, start, 0.5, 100.0), UPLOAD_FLAG_QUEUE);
+    assert!(response.is_accepted(), "move back: {}", response.message());
+    let back = wait_until(Duration::from_secs(30), || {
+        let status = channel.status();
+        status.state == STATE_READY && status.trajectory_id == 3
+    });
+    assert!(back, "the move back did not end:\n{}", daemon.stderr());
+    let response = channel.start(1);
+    assert!(response.is_accepted(), "start: {}", response.message());
+    let ran = wait_until(Duration::from_secs(30), || {
+        channel.status().trajectory_id == 1
+    });
+    assert!(ran, "the circle did not start:\n{}", daemon.stderr());
+}
