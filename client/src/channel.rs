@@ -175,11 +175,13 @@ impl Daemon {
     }
 
     /// Uploads `file` atomically as trajectory `trajectory_id`: begin, chunks of
-    /// [`MAX_POINTS_PER_CHUNK`] points, commit. Returns the commit's answer.
+    /// [`MAX_POINTS_PER_CHUNK`] points, commit with `flags` (0, [`UPLOAD_FLAG_QUEUE`] or
+    /// [`UPLOAD_FLAG_SPLICE`]). Returns the commit's answer.
     pub fn upload(
         &mut self,
         file: &TrajFile,
         trajectory_id: u32,
+        flags: u32,
     ) -> anyhow::Result<ClientResponse> {
         let n_joints = file.n_joints() as u16;
         let total_points = u32::try_from(file.points.len())
@@ -201,6 +203,7 @@ impl Daemon {
         let mut commit = ClientRequest::new(RequestKind::UploadCommit, 0, n_joints);
         commit.trajectory_id = trajectory_id;
         commit.total_points = total_points;
+        commit.flags = flags;
         self.call_accepted(commit)
     }
 

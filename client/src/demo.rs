@@ -386,7 +386,7 @@ pub fn run(args: &DemoArgs, json: bool, timeout: Duration) -> anyhow::Result<()>
         // Give the subscriber a moment to attach before the motion starts.
         std::thread::sleep(Duration::from_millis(200));
         let id = 100 + controller;
-        daemon.upload(&trajectory, id)?;
+        daemon.upload(&trajectory, id, 0)?;
         let mut start = ClientRequest::new(RequestKind::Start, 0, 0);
         start.trajectory_id = id;
         daemon.call_accepted(start)?;

@@ -187,18 +187,21 @@ struct CheckArgs {
 struct UploadArgs {
     /// Trajectory file (CSV or JSON).
     file: PathBuf,
-    /// Wait until the running motion has ended, then upload and start (client-side queue).
-    #[arg(long)]
+    /// Queue it in the daemon (`UPLOAD_FLAG_QUEUE`): it starts when the running trajectory
+    /// ends (its first point must be that one's last), or at once if nothing runs.
+    #[arg(long, conflicts_with_all = ["splice", "start"])]
     queue: bool,
+    /// Splice it onto the running trajectory (`UPLOAD_FLAG_SPLICE`): C2-continuous, at
+    /// `trajectory.splice_lead_s` ahead of its clock (its first point must be near the running
+    /// trajectory's position there), or at once if nothing runs.
+    #[arg(long, conflicts_with = "start")]
+    splice: bool,
     /// Start the trajectory right after the commit.
     #[arg(long)]
     start: bool,
     /// Trajectory id (default: chosen from the clock).
     #[arg(long)]
     id: Option<u32>,
-    /// Give up waiting for a queued start after this long (e.g. 60s).
-    #[arg(long, default_value = "10m", value_parser = parse_duration)]
-    queue_timeout: Duration,
     #[command(flatten)]
     limits: LimitArgs,
 }
@@ -548,32 +551,18 @@ fn upload_command(args: &UploadArgs, daemon: &mut Daemon, json: bool) -> anyhow:
     let (file, text) = read_traj(&args.file)?;
     let limits = limits_from(&args.limits, file.n_joints())?;
     check_file(&file, &text, &args.file, &limits)?;
-    if args.queue {
-        // The ABI has no queue flag: the client waits for the running motion to end.
-        let deadline = Instant::now() + args.queue_timeout;
-        loop {
-            let status = daemon.status()?;
-            match status.state {
-                STATE_READY => break,
-                STATE_FAULT => {
-                    return Err(fail_rejected(format!(
-                        "the daemon is in fault ({}); `tdcim-client reset`, then retry",
-                        fault_name(status.fault_code)
-                    )));
-                }
-                _ if Instant::now() > deadline => {
-                    return Err(fail_rejected(
-                        "the running motion did not end within --queue-timeout; retry later",
-                    ));
-                }
-                _ => std::thread::sleep(Duration::from_millis(20)),
-            }
-        }
-    }
     let id = args.id.unwrap_or_else(new_trajectory_id);
-    let response = daemon.upload(&file, id)?;
-    let mut started = false;
-    if args.start || args.queue {
+    let flags = if args.queue {
+        UPLOAD_FLAG_QUEUE
+    } else if args.splice {
+        UPLOAD_FLAG_SPLICE
+    } else {
+        0
+    };
+    let response = daemon.upload(&file, id, flags)?;
+    // With a flag the daemon starts, queues or splices it itself.
+    let mut started = flags != 0;
+    if args.start {
         let mut request = ClientRequest::new(RequestKind::Start, 0, 0);
         request.trajectory_id = id;
         daemon.call_accepted(request)?;
@@ -586,7 +575,9 @@ fn upload_command(args: &UploadArgs, daemon: &mut Daemon, json: bool) -> anyhow:
         &format!(
             "uploaded trajectory {id} ({} points){}: {}",
             file.points.len(),
-            if started {
+            if args.queue || args.splice {
+                ""
+            } else if started {
                 ", started"
             } else {
                 "; run it with `tdcim-client start`"

@@ -488,3 +488,95 @@ fn ten_second_recording_of_the_real_daemon_holds_every_cycle() {
     daemon.signal(nix::sys::signal::Signal::SIGTERM);
     assert!(daemon.wait_timeout(Duration::from_secs(10)).is_some());
 }
+
+/// `upload --splice` and `upload --queue` send the daemon's commit flags: a circle spliced onto
+/// a running one near its start, then a third queued behind it, each acknowledged by the daemon
+/// (not a client-side wait), and the queued one runs last.
+#[test]
+fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
+    let dir = TempDir::new("client-flags");
+    let bin = bin_dir();
+    let instance = unique_instance("flags");
+    let scenario = workspace_root()
+        .join("scenarios/paper-scara-circle.toml")
+        .display()
+        .to_string();
+    let config_text =
+        std::fs::read_to_string(workspace_root().join("daemon/config/paper-scara.toml"))
+            .expect("config")
+            .replace("sensor_timeout_cycles = 10", "sensor_timeout_cycles = 100");
+    let config = dir.path().join("tdcimd.toml");
+    std::fs::write(&config, config_text).expect("write config");
+    let config = config.display().to_string();
+    let _plant = ChildGuard::spawn(
+        "plant",
+        &bin.join("tdcim-plant-sim"),
+        &["serve", &scenario, "--instance", &instance],
+        dir.path(),
+    );
+    let mut daemon = ChildGuard::spawn(
+        "daemon",
+        &bin.join("tdcimd"),
+        &["--config", &config, "--instance", &instance],
+        dir.path(),
+    );
+    // Progress is read from the daemon's log: every client process is a new control-channel
+    // client, and polling with many in quick succession exhausts iceoryx2's connection slots.
+    let ready = tdcim_tests::wait_until(Duration::from_secs(20), || {
+        daemon.stderr().contains("Init -> Ready")
+    });
+    assert!(ready, "daemon not ready: {}", daemon.stderr());
+    let circle = dir.path().join("circle.csv").display().to_string();
+    assert!(run(&["gen", "circle", "--out", &circle]).status.success());
+    let upload = |id: &str, flag: &str| -> serde_json::Value {
+        let mut args = vec![
+            "upload",
+            &circle,
+            "--id",
+            id,
+            "--instance",
+            &instance,
+            "--json",
+        ];
+        if !flag.is_empty() {
+            args.push(flag);
+        }
+        let output = run(&args);
+        assert!(
+            output.status.success(),
+            "upload {flag}: {}",
+            stderr(&output)
+        );
+        serde_json::from_slice(&output.stdout).expect("json")
+    };
+    let first = upload("11", "--start");
+    assert_eq!(first["started"], true, "{first}");
+    // Within the lap's first half second the circle has moved a few mrad: a splice of the
+    // same circle is within the start tolerance there.
+    let spliced = upload("12", "--splice");
+    let message = spliced["message"].as_str().unwrap_or_default();
+    assert!(
+        message.contains("spliced onto 11"),
+        "the daemon did not splice: {spliced}"
+    );
+    let queued = upload("13", "--queue");
+    let message = queued["message"].as_str().unwrap_or_default();
+    assert!(
+        message.contains("queued: starts when 12 ends"),
+        "the daemon did not queue: {queued}"
+    );
+    assert_eq!(queued["started"], true, "{queued}");
+    // The queued circle runs after the spliced one, then the daemon holds its end.
+    let ran = tdcim_tests::wait_until(Duration::from_secs(30), || {
+        let log = daemon.stderr();
+        log.find("queued trajectory 13 took over")
+            .is_some_and(|at| log[at..].contains("Running -> Ready"))
+    });
+    assert!(ran, "queued trajectory did not run: {}", daemon.stderr());
+    let output = run(&["status", "--instance", &instance, "--json"]);
+    let status: serde_json::Value = serde_json::from_slice(&output.stdout).expect("json");
+    assert_eq!(status["trajectory_id"], 13, "{status}");
+    assert_eq!(status["state"], "ready", "{status}");
+    daemon.signal(nix::sys::signal::Signal::SIGTERM);
+    assert!(daemon.wait_timeout(Duration::from_secs(10)).is_some());
+}

@@ -23,7 +23,7 @@ use crate::ring::{
 };
 use crate::stream::StreamPoint;
 use crate::supervisor::{Request, State};
-use crate::upload::{CommitBase, UPLOAD_FLAG_QUEUE, UPLOAD_FLAG_SPLICE, Upload};
+use crate::upload::{CommitBase, Upload};
 use crate::{health, recorder};
 
 /// What the gateway needs to know.
@@ -593,7 +593,7 @@ impl ServerState {
             .map(|(_, spline)| spline)
     }
 
-    /// `UploadCommit`, by state and flags (see `upload`'s `UPLOAD_FLAG_*`).
+    /// `UploadCommit`, by state and flags (`UPLOAD_FLAG_*` of shm-types).
     fn commit(
         &mut self,
         request: &ClientRequest,

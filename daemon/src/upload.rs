@@ -10,8 +10,8 @@
 //! replaced by that exact state, so the start is bumpless, or C2 for a queue or splice). A
 //! rejected commit returns the slot to the idle list: whatever runs is untouched.
 //!
-//! `ClientRequest::flags` of `UploadCommit` (defined here; the shm-types ABI has no names for
-//! them yet): [`UPLOAD_FLAG_QUEUE`] and [`UPLOAD_FLAG_SPLICE`].
+//! `ClientRequest::flags` of `UploadCommit`: `tdcim_shm_types::UPLOAD_FLAG_QUEUE` and
+//! `UPLOAD_FLAG_SPLICE` (re-exported here).
 
 use tdcim_control::MAX_JOINTS;
 use tdcim_control::spline::{
@@ -25,13 +25,7 @@ use tdcim_shm_types::{
 
 use crate::ring::{Handover, Reference, ReferenceSlot};
 
-/// `UploadCommit` flag: while a trajectory runs, queue this one to start when it ends (its
-/// first point must match the running trajectory's last one); in Ready, start at once.
-pub const UPLOAD_FLAG_QUEUE: u32 = 1 << 0;
-/// `UploadCommit` flag: while a trajectory runs, splice this one onto it C2-continuously at
-/// `trajectory.splice_lead_s` ahead of its clock (its first point must be within tolerance of
-/// the running trajectory's position there); in Ready, start at once.
-pub const UPLOAD_FLAG_SPLICE: u32 = 1 << 1;
+pub use tdcim_shm_types::{UPLOAD_FLAG_QUEUE, UPLOAD_FLAG_SPLICE};
 
 /// Result of one upload step: an accept message, or a reject code and message.
 pub type UploadResult = Result<String, (u32, String)>;

@@ -198,6 +198,16 @@ impl ControlParams {
     }
 }
 
+/// [`ClientRequest::flags`] of `UploadCommit`: while a trajectory runs, queue this one to start
+/// when it ends (its first point must match the running trajectory's last one); in Ready, start
+/// at once.
+pub const UPLOAD_FLAG_QUEUE: u32 = 1 << 0;
+/// [`ClientRequest::flags`] of `UploadCommit`: while a trajectory runs, splice this one onto it
+/// C2-continuously `trajectory.splice_lead_s` ahead of its clock (its first point must be
+/// within tolerance of the running trajectory's position there); in Ready, start at once. Not
+/// together with [`UPLOAD_FLAG_QUEUE`].
+pub const UPLOAD_FLAG_SPLICE: u32 = 1 << 1;
+
 /// A command from a client to the daemon. Fields a kind does not use are ignored (keep them
 /// zero).
 ///
@@ -220,7 +230,8 @@ pub struct ClientRequest {
     pub n_points: u32,
     /// Total number of points of the trajectory (`UploadBegin`, `UploadCommit`).
     pub total_points: u32,
-    /// Kind-specific flags; none defined yet (keep 0).
+    /// Kind-specific flags: `UploadCommit` takes [`UPLOAD_FLAG_QUEUE`] or
+    /// [`UPLOAD_FLAG_SPLICE`]; other kinds none (keep 0).
     pub flags: u32,
     /// `PARAM_*` bits: which fields of `params` a `SetParams` applies.
     pub param_mask: u32,

@@ -282,3 +282,10 @@ impl ToStdString for ServiceNameBuf {
         String::from(self.as_str())
     }
 }
+
+#[test]
+fn upload_flags_are_distinct_bits_on_the_wire() {
+    assert_eq!(UPLOAD_FLAG_QUEUE, 1);
+    assert_eq!(UPLOAD_FLAG_SPLICE, 2);
+    assert_eq!(UPLOAD_FLAG_QUEUE & UPLOAD_FLAG_SPLICE, 0);
+}

@@ -15,7 +15,6 @@ use tdcim_control::trajectory::ReferenceSample;
 use tdcim_shm_types::*;
 use tdcim_tests::{ChildGuard, Csv, TempDir, bin_dir, instance, wait_until, workspace_root};
 use tdcimd::scenario::ScenarioTrajectory;
-use tdcimd::upload::{UPLOAD_FLAG_QUEUE, UPLOAD_FLAG_SPLICE};
 
 const SCENARIO: &str = "scenarios/paper-scara-circle.toml";
 
