@@ -480,7 +480,11 @@ impl ServerState {
             RequestKind::ResetFault => {
                 need_state(&[STATE_FAULT], "reset-fault")?;
                 self.push(ends, RtCommand::Request(Request::ResetFault))?;
-                Ok("back to ready, holding the measured position".into())
+                Ok(format!(
+                    "back to ready, holding the measured position, on the next valid sensor \
+                     frame (within {} cycles)",
+                    crate::rt_loop::RESET_WAIT_CYCLES
+                ))
             }
             RequestKind::SetParams => {
                 let config = self.merge_params(request)?;

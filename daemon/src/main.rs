@@ -221,6 +221,14 @@ fn log_event(event: &Event, recorder: Option<&RecorderSettings>) {
             request,
             state,
         } => warn!(cycle, "request {request:?} ignored in state {state:?}"),
+        Event::ResetExpired {
+            cycle,
+            waited_cycles,
+        } => warn!(
+            cycle,
+            "ResetFault rejected: no valid fresh sensor frame in {waited_cycles} cycles (is the \
+             plant or drive sending?); still in fault, retry the reset"
+        ),
         Event::Reconfigured { cycle } => info!(cycle, "controller parameters applied"),
         Event::ReferenceLoaded {
             cycle,

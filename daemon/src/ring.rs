@@ -51,6 +51,14 @@ pub enum Event {
         /// The state it met.
         state: State,
     },
+    /// A ResetFault waited [`crate::rt_loop::RESET_WAIT_CYCLES`] cycles for a valid fresh
+    /// sensor frame and was rejected.
+    ResetExpired {
+        /// Cycle number.
+        cycle: u64,
+        /// Cycles it waited.
+        waited_cycles: u32,
+    },
     /// New controller parameters took effect.
     Reconfigured {
         /// Cycle number.

@@ -29,6 +29,10 @@ use crate::stream::{StreamBuffer, StreamPoint, StreamStatus};
 use crate::supervisor::{CycleInput, FaultTorque, Reason, Request, State, Supervisor, Transitions};
 use crate::sys;
 
+/// A ResetFault waits this many cycles for a valid fresh sensor frame (the supervisor re-arms
+/// only on one), then is rejected with [`Event::ResetExpired`].
+pub const RESET_WAIT_CYCLES: u32 = 100;
+
 /// Real time: step between sensor polls while the frame has not arrived, ns.
 const SENSOR_POLL_STEP_NS: u64 = 20_000;
 
@@ -134,6 +138,8 @@ pub struct RtLoop {
     active: Box<ReferenceSlot>,
     next: Option<Box<ReferenceSlot>>,
     pending_request: Option<Request>,
+    /// Cycles the pending ResetFault has waited for a valid fresh frame.
+    reset_wait_cycles: u32,
     sensor: SensorFrame,
     scratch: SensorFrame,
     command: CommandFrame,
@@ -227,6 +233,7 @@ impl RtLoop {
             } else {
                 None
             },
+            reset_wait_cycles: 0,
             sensor: SensorFrame::zeroed(),
             scratch: SensorFrame::zeroed(),
             command: CommandFrame::new(n_joints),
@@ -848,7 +855,26 @@ impl RtLoop {
             backend: self.ports.backend_fault(),
         };
         let fault = self.monitors.check_sensing(&sensing);
-        let request = self.pending_request.take();
+        let mut request = self.pending_request.take();
+        if request == Some(Request::ResetFault) && self.supervisor.state() == State::Fault {
+            // Re-arming needs a valid fresh frame: keep the reset until one comes (bounded).
+            if fresh && header_ok && finite {
+                self.reset_wait_cycles = 0;
+            } else if self.reset_wait_cycles < RESET_WAIT_CYCLES {
+                self.reset_wait_cycles += 1;
+                self.pending_request = request.take();
+            } else {
+                let waited_cycles = self.reset_wait_cycles;
+                self.reset_wait_cycles = 0;
+                request = None;
+                self.emit(Event::ResetExpired {
+                    cycle,
+                    waited_cycles,
+                });
+            }
+        } else if request.is_some() {
+            self.reset_wait_cycles = 0;
+        }
         let trajectory_ready = self.next.is_some()
             || self.stream_starting
             || !matches!(self.active.reference, Reference::Empty);

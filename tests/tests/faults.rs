@@ -689,3 +689,36 @@ fn dump_request_writes_the_window() {
     assert!(recording.rows.len() > 100, "{} rows", recording.rows.len());
     let _ = finish(&mut rig);
 }
+
+/// A ResetFault sent while no sensor frame arrives (plant stopped) is kept until the next
+/// fresh frame instead of being dropped: one request, then the plant resumes, and the daemon
+/// re-arms without a second request.
+#[test]
+fn reset_fault_waits_for_the_next_fresh_frame() {
+    let _serial = serial();
+    let mut rig = start("resetwait", &[]);
+    rig.client.wait_armed();
+    rig.plant.signal(Signal::SIGSTOP);
+    rig.client
+        .wait_state(STATE_FAULT, Some(FAULT_SENSOR_STALE), "SIGSTOP");
+    let response = rig.client.request(RequestKind::ResetFault);
+    assert!(response.is_accepted(), "{}", response.message());
+    let at = response.status.cycle;
+    // A couple of cycles without frames pass (lockstep waits 0.5 s for each), well within the
+    // bound of 100.
+    wait_until(Duration::from_secs(5), || {
+        rig.client.status().cycle >= at + 2
+    });
+    assert_eq!(rig.client.status().state, STATE_FAULT);
+    rig.plant.signal(Signal::SIGCONT);
+    let status = rig
+        .client
+        .wait_state(STATE_READY, None, "the reset kept until a fresh frame");
+    assert_eq!(status.fault_code, FAULT_NONE);
+    let stderr = rig.daemon.stderr();
+    assert!(
+        stderr.matches("request ResetFault").count() == 0,
+        "the reset was dropped:\n{stderr}"
+    );
+    let _ = finish(&mut rig);
+}
