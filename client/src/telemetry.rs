@@ -70,11 +70,19 @@ impl TelemetrySource {
                      --instance?"
                 ))
             })?;
-        let subscriber = service.subscriber_builder().create().map_err(|error| {
-            fail_unreachable(format!(
-                "cannot subscribe to `{name}` ({error:?}); too many subscribers? close one"
-            ))
-        })?;
+        // The subscriber's own buffer defaults to 2 frames; take all the service allows
+        // (the daemon creates it with room for a few hundred), so a burst (lockstep runs far
+        // faster than 1 kHz) waits in shared memory instead of being overwritten.
+        let buffer_size = service.static_config().subscriber_max_buffer_size();
+        let subscriber = service
+            .subscriber_builder()
+            .buffer_size(buffer_size)
+            .create()
+            .map_err(|error| {
+                fail_unreachable(format!(
+                    "cannot subscribe to `{name}` ({error:?}); too many subscribers? close one"
+                ))
+            })?;
         Ok(TelemetrySource { subscriber })
     }
 
