@@ -174,15 +174,21 @@ pub fn run(
         )
         .request_response::<ClientRequest, ClientResponse>()
         .max_servers(1)
-        .max_clients(8)
+        .max_clients(CONTROL_MAX_CLIENTS)
+        .max_nodes(CONTROL_MAX_NODES)
         .max_active_requests_per_client(1)
-        .enable_fire_and_forget_requests(false)
+        // Not for the clients (each waits for its answer): in iceoryx2 0.9.3 only this gives
+        // the server the expired-connection buffer without which it never frees the
+        // connection of a client that went away (see `ControlChannel`).
+        .enable_fire_and_forget_requests(true)
         .open_or_create()
         .map_err(|e| iox_error("create the control service", e))?;
-    let server = control_service
-        .server_builder()
-        .create()
-        .map_err(|e| iox_error("create the control server", e))?;
+    let expired_connection_buffer = node
+        .config()
+        .defaults
+        .request_response
+        .server_expired_connection_buffer;
+    let mut control = ControlChannel::new(control_service, expired_connection_buffer)?;
 
     let mut csv = match &settings.telemetry_csv {
         Some(path) => {
@@ -246,16 +252,8 @@ pub fn run(
                 .retain(|(mirror_id, _)| *mirror_id != id);
             ends.idle_slots.push(slot);
         }
-        loop {
-            match server.receive() {
-                Ok(Some(active)) => {
-                    let response = server_state.handle(active.payload(), &mut ends, &status);
-                    let _ = active.send_copy(response);
-                }
-                Ok(None) => break,
-                Err(_) => break,
-            }
-        }
+        control.serve(|request| server_state.handle(request, &mut ends, &status));
+        control.maintain(&telemetry_service);
         if status.loop_ended.load(Ordering::Acquire) && ends.telemetry.is_empty() {
             break;
         }
@@ -273,6 +271,192 @@ pub fn run(
         return Err(anyhow::anyhow!("writing the telemetry CSV: {error}"));
     }
     Ok(())
+}
+
+/// Most `tdcim-client` processes the control service admits at once. Each holds a client port
+/// while it runs; a SIGKILLed one holds it until the gateway removes its dead node.
+pub const CONTROL_MAX_CLIENTS: usize = 16;
+/// iceoryx2 nodes the control service admits: one per client, the gateway's, spares.
+const CONTROL_MAX_NODES: usize = CONTROL_MAX_CLIENTS + 4;
+/// How often the gateway removes the resources of dead nodes from its services.
+const DEAD_NODE_CLEANUP_PERIOD: Duration = Duration::from_millis(250);
+/// How often at most while the client slots are nearly all taken.
+const DEAD_NODE_CLEANUP_BUSY_PERIOD: Duration = Duration::from_millis(10);
+/// How long the gateway waits before retrying a control server that could not be created.
+const SERVER_RETRY_PERIOD: Duration = Duration::from_millis(100);
+
+type ControlService = iceoryx2::service::port_factory::request_response::PortFactory<
+    ipc::Service,
+    ClientRequest,
+    (),
+    ClientResponse,
+    (),
+>;
+type ControlServer =
+    iceoryx2::port::server::Server<ipc::Service, ClientRequest, (), ClientResponse, ()>;
+
+/// The control service's server port, kept alive under client churn.
+///
+/// iceoryx2 0.9.3's server keeps its client connections in a fixed `SlotMap` of
+/// `server_expired_connection_buffer` (128 by default) + `max_clients` entries
+/// (`port/server.rs`, `Server::new`). With fire-and-forget requests disabled it has no
+/// expired-connection buffer, and then `Receiver::prepare_connection_removal`
+/// (`port/details/receiver.rs`) never removes a departed client's entry: every client port
+/// that ever connected leaks one, and the next connection after the map is full ends in
+/// `fatal_panic!("… Internal connection storage capacity exceeded.")` in `Receiver::create`,
+/// a process abort under `panic = "abort"`. The service therefore enables fire-and-forget
+/// requests (which makes iceoryx2 free the entries). As a second line, this counts the
+/// distinct client ports seen since the server was created and recreates the server (a fresh,
+/// empty map) well before the map could fill: when no client is connected once half of it
+/// could be used, unconditionally before it could be full. Dead client nodes (SIGKILLed
+/// clients still holding a client slot) are removed periodically, and at once when the slots
+/// are nearly all taken. A receive error is logged and the server recreated; a server that
+/// cannot be created is retried.
+struct ControlChannel {
+    service: ControlService,
+    server: Option<ControlServer>,
+    /// Distinct client port ids seen since `server` was created.
+    seen: Vec<u128>,
+    /// Recreate the server when no client is connected and `seen` has this many.
+    idle_recreate_after: usize,
+    /// Recreate the server, connected clients or not, when `seen` has this many.
+    recreate_after: usize,
+    last_cleanup: std::time::Instant,
+    retry_at: Option<std::time::Instant>,
+    /// Servers created after the first.
+    n_recreated: u64,
+}
+
+impl ControlChannel {
+    fn new(service: ControlService, expired_connection_buffer: usize) -> anyhow::Result<Self> {
+        let server = service
+            .server_builder()
+            .create()
+            .map_err(|e| iox_error("create the control server", e))?;
+        let capacity = expired_connection_buffer + CONTROL_MAX_CLIENTS;
+        // Margin for ports that come and go between two looks at the client list.
+        let recreate_after = capacity
+            .saturating_sub(2 * CONTROL_MAX_CLIENTS)
+            .max(CONTROL_MAX_CLIENTS);
+        Ok(ControlChannel {
+            service,
+            server: Some(server),
+            seen: Vec::with_capacity(recreate_after + CONTROL_MAX_CLIENTS),
+            idle_recreate_after: (capacity / 2).min(recreate_after),
+            recreate_after,
+            last_cleanup: std::time::Instant::now(),
+            retry_at: None,
+            n_recreated: 0,
+        })
+    }
+
+    /// Answers every pending request with `handle`.
+    fn serve(&mut self, mut handle: impl FnMut(&ClientRequest) -> ClientResponse) {
+        self.note_clients();
+        let Some(server) = self.server.as_ref() else {
+            return;
+        };
+        let mut failed = false;
+        loop {
+            match server.receive() {
+                Ok(Some(active)) => {
+                    let response = handle(active.payload());
+                    if let Err(error) = active.send_copy(response) {
+                        // The client went away (or was killed) before its answer.
+                        tracing::debug!("control response not delivered: {error:?}");
+                    }
+                }
+                Ok(None) => break,
+                Err(error) => {
+                    tracing::warn!("control server receive failed ({error:?}); recreating it");
+                    failed = true;
+                    break;
+                }
+            }
+        }
+        self.note_clients();
+        if failed {
+            self.recreate();
+        }
+    }
+
+    /// Dead-node cleanup, server recreation and retries; between two `serve`s.
+    fn maintain<S: PortFactory>(&mut self, telemetry_service: &S) {
+        let now = std::time::Instant::now();
+        let n_clients = self.service.dynamic_config().number_of_clients();
+        let period = if n_clients + 2 >= CONTROL_MAX_CLIENTS {
+            DEAD_NODE_CLEANUP_BUSY_PERIOD
+        } else {
+            DEAD_NODE_CLEANUP_PERIOD
+        };
+        if now.duration_since(self.last_cleanup) >= period {
+            self.last_cleanup = now;
+            let control = self.service.try_cleanup_dead_nodes();
+            let telemetry = telemetry_service.try_cleanup_dead_nodes();
+            let (removed, failed) = (
+                control.cleanups + telemetry.cleanups,
+                control.failed_cleanups + telemetry.failed_cleanups,
+            );
+            if removed > 0 {
+                tracing::debug!("removed {removed} dead client node(s)");
+            }
+            if failed > 0 {
+                tracing::warn!("could not remove {failed} dead client node(s)");
+            }
+        }
+        match self.server {
+            Some(_) => {
+                let n_seen = self.seen.len();
+                if n_seen >= self.recreate_after
+                    || (n_seen >= self.idle_recreate_after && n_clients == 0)
+                {
+                    self.recreate();
+                    tracing::info!(
+                        "control server served {n_seen} client ports ({n_clients} connected): \
+                         recreated it (server {} since start)",
+                        self.n_recreated + 1
+                    );
+                }
+            }
+            None => {
+                if self.retry_at.is_none_or(|at| now >= at) {
+                    self.recreate();
+                }
+            }
+        }
+    }
+
+    /// Adds the client ports connected now to `seen`.
+    fn note_clients(&mut self) {
+        let seen = &mut self.seen;
+        self.service.dynamic_config().list_clients(|details| {
+            let id = details.client_id.value();
+            if !seen.contains(&id) {
+                seen.push(id);
+            }
+            CallbackProgression::Continue
+        });
+    }
+
+    /// Drops the server and creates a fresh one (on failure: logged, retried later).
+    fn recreate(&mut self) {
+        self.server = None;
+        self.seen.clear();
+        match self.service.server_builder().create() {
+            Ok(server) => {
+                self.server = Some(server);
+                self.retry_at = None;
+                self.n_recreated += 1;
+            }
+            Err(error) => {
+                tracing::warn!(
+                    "cannot create the control server ({error:?}); retrying in {} ms",
+                    SERVER_RETRY_PERIOD.as_millis()
+                );
+                self.retry_at = Some(std::time::Instant::now() + SERVER_RETRY_PERIOD);
+            }
+        }
+    }
 }
 
 struct ServerState {

@@ -1,11 +1,11 @@
 //! Support harness for the process-level integration tests: locates (and builds, once per
-//! test binary) the real `tdcimd` and `tdcim-plant-sim` binaries, gives each test a temporary
-//! directory and a private iceoryx2 instance name, and wraps children in guards that kill them
-//! on drop, with bounded waits so that no test hangs.
+//! test binary) the real `tdcimd`, `tdcim-plant-sim` and `tdcim-client` binaries, gives each
+//! test a temporary directory and a private iceoryx2 instance name, and wraps children in guards
+//! that kill them on drop, with bounded waits so that no test hangs.
 //!
 //! Binaries: `env!("CARGO_BIN_EXE_…")` only exists for a crate's own binaries, so the harness
-//! runs `cargo build -p tdcimd -p tdcim-plant-sim` (same profile as the test) the first time a
-//! test asks for a binary, then uses `<target dir>/<profile>/`. The target directory is
+//! runs `cargo build -p tdcimd -p tdcim-plant-sim -p tdcim-client` (same profile as the test)
+//! the first time a test asks for a binary, then uses `<target dir>/<profile>/`. The target directory is
 //! `CARGO_TARGET_DIR` if set, else derived from the test executable's own path
 //! (`target/<profile>/deps/<test>`). Set `TDCIM_TESTS_NO_BUILD=1` to skip the build step.
 
@@ -48,7 +48,7 @@ fn profile_dir() -> PathBuf {
 
 static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
 
-/// The directory holding `tdcimd` and `tdcim-plant-sim`, built first if needed.
+/// The directory holding `tdcimd`, `tdcim-plant-sim` and `tdcim-client`, built first if needed.
 pub fn bin_dir() -> PathBuf {
     let result = BUILT.get_or_init(|| {
         let dir = profile_dir();
@@ -61,6 +61,8 @@ pub fn bin_dir() -> PathBuf {
                 "tdcimd",
                 "-p",
                 "tdcim-plant-sim",
+                "-p",
+                "tdcim-client",
             ]);
             if dir.file_name().is_some_and(|name| name == "release") {
                 command.arg("--release");
@@ -72,7 +74,7 @@ pub fn bin_dir() -> PathBuf {
                 return Err(format!("cargo build failed: {status}"));
             }
         }
-        for name in ["tdcimd", "tdcim-plant-sim"] {
+        for name in ["tdcimd", "tdcim-plant-sim", "tdcim-client"] {
             if !dir.join(name).exists() {
                 return Err(format!("{} is missing", dir.join(name).display()));
             }
