@@ -261,6 +261,16 @@ fn wait_ready(
         let last_error = match Daemon::connect(instance, timeout) {
             Ok(mut daemon) => match daemon.status() {
                 Ok(status) if status.state == STATE_READY => return Ok(daemon),
+                Ok(status) if status.state == STATE_FAULT => {
+                    // A fault between runs (on a loaded machine, most often sensor-stale):
+                    // say so and re-arm; the daemon holds the measured position after reset.
+                    eprintln!(
+                        "demo: tdcimd reports fault {}; resetting it",
+                        fault_name(status.fault_code)
+                    );
+                    let _ = daemon.call(ClientRequest::new(RequestKind::ResetFault, 0, 0));
+                    format!("fault {}", fault_name(status.fault_code))
+                }
                 Ok(status) => format!("state {}", state_name(status.state)),
                 Err(error) => format!("{error:#}"),
             },
@@ -279,6 +289,16 @@ fn wait_ready(
     }
 }
 
+/// Whether `chrt -f 70` works here (root, or CAP_SYS_NICE / RLIMIT_RTPRIO).
+fn chrt_allowed() -> bool {
+    Command::new("chrt")
+        .args(["-f", "70", "true"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|status| status.success())
+}
+
 /// Runs the demo.
 pub fn run(args: &DemoArgs, json: bool, timeout: Duration) -> anyhow::Result<()> {
     let scenario_path = locate("scenarios/paper-scara-circle.toml", args.scenario.as_ref())?;
@@ -294,7 +314,16 @@ pub fn run(args: &DemoArgs, json: bool, timeout: Duration) -> anyhow::Result<()>
     let mut children = Children {
         children: Vec::new(),
     };
-    let mut plant = Command::new(&plant_bin);
+    // Real drives do not wait for the scheduler: in real time, run the simulated plant at a
+    // SCHED_FIFO priority below the daemon's (80) when this user may, else best effort.
+    let plant_rt = !args.lockstep && chrt_allowed();
+    let mut plant = if plant_rt {
+        let mut command = Command::new("chrt");
+        command.args(["-f", "70"]).arg(&plant_bin);
+        command
+    } else {
+        Command::new(&plant_bin)
+    };
     plant
         .arg("serve")
         .arg(&scenario_path)
@@ -346,10 +375,15 @@ pub fn run(args: &DemoArgs, json: bool, timeout: Duration) -> anyhow::Result<()>
     let mut cycles = 0;
     let mut overruns = 0;
     let mut drops = 0;
-    for (label, controller, mbar) in [
+    let plan = [
         ("tdc", CONTROLLER_TDC, &scenario.mbar_tdc),
         ("tdcim", CONTROLLER_TDCIM, &scenario.mbar_tdcim),
-    ] {
+    ];
+    let mut attempts = 0;
+    let mut run_idx = 0;
+    while run_idx < plan.len() {
+        let (label, controller, mbar) = plan[run_idx];
+        attempts += 1;
         let n_joints = scenario.joints.len();
         let mut params = ClientRequest::new(RequestKind::SetParams, 0, n_joints as u16);
         params.params.controller = controller;
@@ -406,8 +440,24 @@ pub fn run(args: &DemoArgs, json: bool, timeout: Duration) -> anyhow::Result<()>
         cycles += summary.frames;
         overruns += summary.overruns;
         drops += summary.daemon_drops + summary.missing_cycles;
-        runs.push(Run::read(&csv, label)?);
-        // Wait for ready (the motion ended) before the next run.
+        let status = Daemon::connect(&instance, timeout)?.status()?;
+        if status.state == STATE_FAULT {
+            // The run was cut short (on a loaded machine, a sensor-stale fault): its numbers
+            // are not a tracking result. Retry it a couple of times, then give up loudly.
+            let reason = fault_name(status.fault_code);
+            if attempts >= 3 {
+                bail!(
+                    "the {label} run faulted ({reason}) three times: this machine is too loaded \
+                     for real time; try `tdcim-client demo --lockstep`, see out/tdcimd.log"
+                );
+            }
+            eprintln!("demo: the {label} run faulted ({reason}); running it again");
+        } else {
+            runs.push(Run::read(&csv, label)?);
+            run_idx += 1;
+            attempts = 0;
+        }
+        // Wait for ready (the motion ended, or the fault was reset) before the next run.
         daemon = wait_ready(
             &instance,
             timeout,
