@@ -1,0 +1,219 @@
+# shellcheck shell=bash
+# tests/vm/cases/tdcimd_can.sh: vcan cases for tdcimd's CAN backend (`[backend] kind = "can"`),
+# sourced by tests/vm/vcan-suite.sh (which provides $iface, $plant_sim, $work, $root,
+# expect_frames, expect_none, n_lines). Each case starts its own candump, emulated drives
+# (`tdcim-plant-sim serve --can`) and tdcimd at 50 Hz, and stops them. No timing assertions:
+# the VM's clock is emulated; the checks are frames, bytes, states and counters.
+
+can_rate_hz=50
+tdcimd_bin=$(dirname "$plant_sim")/tdcimd
+can_dir=$work/can
+
+# The daemon's CAN config for the VM: paper-scara-can.toml at 50 Hz with generous timeouts
+# (under TCG and host load the VM's wake-up and answer latencies reach several ms: at 100 Hz
+# with an 8 ms window 8 % of the cycles missed a TPDO; a 15 ms window of 20 ms, 3 misses make
+# a fault).
+can_config() {
+    mkdir -p "$can_dir"
+    sed -e "s/^rate_hz = .*/rate_hz = $can_rate_hz/" \
+        -e 's/^sensor_deadline_us = .*/sensor_deadline_us = 15000/' \
+        -e 's/^miss_limit = .*/miss_limit = 3/' \
+        -e "s/^interface = .*/interface = \"$iface\"/" \
+        -e 's/^heartbeat_timeout_ms = .*/heartbeat_timeout_ms = 3000/' \
+        -e 's/^sdo_timeout_ms = .*/sdo_timeout_ms = 2000/' \
+        -e 's/^enable_timeout_ms = .*/enable_timeout_ms = 10000/' \
+        -e 's/^lock_memory = .*/lock_memory = false/' \
+        -e 's/^cpu_dma_latency = .*/cpu_dma_latency = false/' \
+        "$root/daemon/config/paper-scara-can.toml" >"$can_dir/tdcimd.toml"
+    # The scenario at the daemon's period: the drives integrate one scenario period per SYNC.
+    sed -e 's/^period_s = 0.001 .*/period_s = 0.02/' -e 's/^substeps = .*/substeps = 100/' \
+        "$root/scenarios/paper-scara-circle.toml" >"$can_dir/circle-vm.toml"
+}
+
+# can_start [TDCIMD ARGS...]: candump, drives and tdcimd; waits for READY (10 good cycles).
+can_start() {
+    can_config
+    can_log=$can_dir/candump.log
+    log=$can_log # for the suite's expect_frames / n_lines
+    daemon_log=$can_dir/tdcimd.log
+    candump -L "$iface" >"$can_log" &
+    can_dump_pid=$!
+    sleep 0.3
+    # The drives are hardware of their own on a real bus: here they run SCHED_FIFO 70 (below
+    # tdcimd's RT thread at 80, above everything else), else under TCG and host load their
+    # TPDOs came 10-40 ms late (seen in candump: misses, then faults).
+    local rt=()
+    command -v chrt >/dev/null && rt=(chrt -f 70)
+    "${rt[@]}" "$plant_sim" serve "$can_dir/circle-vm.toml" --can "$iface" --nodes 1,2 \
+        --watchdog-ms 2000 >"$can_dir/plant.log" 2>&1 &
+    can_plant_pid=$!
+    sleep 0.5
+    "$tdcimd_bin" --config "$can_dir/tdcimd.toml" --instance "vmcan$$" "$@" >"$daemon_log" 2>&1 &
+    can_daemon_pid=$!
+    local deadline=$((SECONDS + 60))
+    until grep -q "ready:" "$daemon_log"; do
+        if ! kill -0 "$can_daemon_pid" 2>/dev/null || ((SECONDS >= deadline)); then
+            echo "    tdcimd not READY:"
+            sed 's/^/      /' "$daemon_log" | tail -20
+            return 1
+        fi
+        sleep 0.1
+    done
+}
+
+# can_stop: SIGTERM to tdcimd (controlled stop, disable), then the drives and candump.
+can_stop() {
+    if [[ -n ${can_daemon_pid:-} ]]; then
+        kill -TERM "$can_daemon_pid" 2>/dev/null
+        local deadline=$((SECONDS + 20))
+        while kill -0 "$can_daemon_pid" 2>/dev/null && ((SECONDS < deadline)); do sleep 0.1; done
+        kill -KILL "$can_daemon_pid" 2>/dev/null
+        wait "$can_daemon_pid" 2>/dev/null
+    fi
+    sleep 0.2
+    [[ -n ${can_plant_pid:-} ]] && kill "$can_plant_pid" 2>/dev/null
+    [[ -n ${can_dump_pid:-} ]] && kill "$can_dump_pid" 2>/dev/null
+    wait "$can_plant_pid" "$can_dump_pid" 2>/dev/null
+    can_daemon_pid= can_plant_pid= can_dump_pid=
+}
+
+can_frames() { awk '{print $3}' "$can_log"; }
+
+# can_wait_log PATTERN [SECONDS]: the daemon log matches PATTERN (grep -E) in time.
+can_wait_log() {
+    local deadline=$((SECONDS + ${2:-15}))
+    until grep -qE -- "$1" "$daemon_log"; do
+        if ((SECONDS >= deadline)); then
+            echo "    tdcimd log lacks /$1/:"
+            sed 's/^/      /' "$daemon_log" | tail -15
+            return 1
+        fi
+        sleep 0.1
+    done
+}
+
+# The SYNCs between the first frame matching $1 (after line $2) and the first frame matching $3
+# after it.
+can_syncs_between() {
+    can_frames | tail -n +"$(($2 + 1))" | awk -v a="$1" -v b="$3" '
+        !on && $0 ~ a { on = 1; next }
+        on && $0 == "080#" { n++ }
+        on && $0 ~ b { print n; found = 1; exit }
+        END { if (!found) print -1 }'
+}
+
+case_extra_tdcimd_power_on() {
+    can_start || { can_stop; return 1; }
+    local ok=0
+    # NMT pre-operational, device type read, mode 10 written, NMT start, per node.
+    expect_frames 0 000#8001 000#8002 601#4000100000000000 602#4000100000000000 \
+        601#2F6060000A000000 000#0101 000#0102 || ok=1
+    # Operation enabled in both drives' TPDO1 (statusword 0x0237, then position and torque).
+    can_frames | grep -qE '^181#3702[0-9A-F]{12}$' || { echo "    no OE TPDO1 from node 1"; ok=1; }
+    can_frames | grep -qE '^182#3702[0-9A-F]{12}$' || { echo "    no OE TPDO1 from node 2"; ok=1; }
+    local start
+    start=$(n_lines_can)
+    can_stop
+    # Disable on exit: disable voltage (controlword 0) to both, then NMT pre-operational.
+    can_frames | tail -n +"$((start + 1))" | grep -qx '201#00000000' || { echo "    no disable RPDO"; ok=1; }
+    can_frames | tail -n +"$((start + 1))" | grep -qx '000#8002' || { echo "    no NMT pre-op on exit"; ok=1; }
+    grep -E "CAN counters|ready" "$daemon_log" | sed 's/^/    /' | tail -2
+    return $ok
+}
+
+n_lines_can() { wc -l <"$can_log"; }
+
+case_extra_tdcimd_circle() {
+    can_start --trajectory "$can_dir/circle-vm.toml" --controller tdc \
+        --telemetry-csv "$can_dir/telemetry.csv" || { can_stop; return 1; }
+    local ok=0
+    can_wait_log "TrajectoryDone|trajectory done" 60 || ok=1
+    can_stop
+    grep -qE "CAN fault|-> Fault" "$daemon_log" && { echo "    fault:"; grep -E "CAN fault|-> Fault" "$daemon_log" | head -3; ok=1; }
+    # Per cycle (between SYNCs) while running: TPDO1 (8 B, statusword 0x0237) and TPDO2 (4 B)
+    # of both nodes, then both RPDOs (4 B, controlword 0x000F); TPDOs before RPDOs.
+    can_frames | awk '
+        $0 == "080#" { if (open) check(); open = 1; delete seen; order = ""; next }
+        open { split($0, f, "#"); seen[f[1]] = f[2]; order = order " " f[1] }
+        function check(   ok) {
+            ok = (seen["181"] ~ /^3702[0-9A-F]{12}$/) && (seen["182"] ~ /^3702[0-9A-F]{12}$/) &&
+                 (length(seen["281"]) == 8) && (length(seen["282"]) == 8) &&
+                 (seen["201"] ~ /^0F00[0-9A-F]{4}$/) && (seen["202"] ~ /^0F00[0-9A-F]{4}$/) &&
+                 (index(order, " 201") > index(order, " 181")) && (index(order, " 202") > index(order, " 182"))
+            if (seen["201"] ~ /^0F00/) { running++; if (ok) good++ }
+        }
+        END { printf "    %d running cycles, %d with SYNC, TPDO1+TPDO2 of both, then RPDOs, exact formats\n", running, good
+              if (running < 150 || good < 0.9 * running) exit 1 }' || ok=1
+    # A sample cycle, as candump logged it.
+    can_frames | awk '$0=="080#"{n++} n==150' | head -8 | tr '\n' ' ' | sed 's/^/    cycle 150: /'
+    echo
+    # Tracking error from the telemetry (no bound on timing, a loose one on the error).
+    awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i ~ /^e_rad_/) c[++n] = i; next }
+        { for (k = 1; k <= n; k++) { v = $(c[k]); if (v < 0) v = -v; if (v > m) m = v } }
+        END { printf "    max |e| = %.2e rad over %d records\n", m, NR - 1; if (m > 0.02) exit 1 }' \
+        "$can_dir/telemetry.csv" || ok=1
+    return $ok
+}
+
+case_extra_tdcimd_drive_stops_answering() {
+    can_start || { can_stop; return 1; }
+    local ok=0 start n
+    start=$(n_lines_can)
+    # Mute node 2 (simulation object 0x2F01 := 1): it neither answers nor sends after the ack.
+    cansend "$iface" 602#2F012F0001000000
+    can_wait_log "CAN fault: node 2: TPDO missing" 60 || ok=1
+    sleep 0.5
+    # Quick stop to node 1 (controlword 0x0002, torque 0) within 3 cycles of node 2's last TPDO.
+    n=$(can_syncs_between '^582#60012F' "$start" '^201#02000000$')
+    echo "    SYNCs from the mute to node 1's quick stop: $n"
+    ((n >= 0 && n <= 4)) || ok=1
+    # Node 1 reports Quick stop active (0x0217), then Switch on disabled (0x0250) per 0x605A.
+    can_frames | tail -n +"$((start + 1))" | grep -qE '^181#(1702|5002)' || { echo "    node 1 not quick-stopped"; ok=1; }
+    grep -E "CAN fault|-> Fault" "$daemon_log" | head -2 | sed 's/^/    /'
+    can_stop
+    return $ok
+}
+
+case_extra_tdcimd_emcy() {
+    can_start || { can_stop; return 1; }
+    local ok=0
+    # An EMCY from "node 1" with error code 0x2310 (output overcurrent), register 0x03.
+    cansend "$iface" 081#1023030000000000
+    can_wait_log "CAN fault: node 1: EMCY error code 0x2310" 60 || ok=1
+    can_wait_log "-> Fault" 60 || ok=1
+    sleep 0.3
+    can_frames | grep -qx '202#02000000' || { echo "    node 2 not quick-stopped"; ok=1; }
+    grep -E "CAN fault|-> Fault" "$daemon_log" | head -2 | sed 's/^/    /'
+    can_stop
+    return $ok
+}
+
+case_extra_tdcimd_noise() {
+    can_start || { can_stop; return 1; }
+    local ok=0
+    # 2000 frames on ids nobody uses while the loop runs (1 ms apart: the socket drains
+    # them every cycle; a flood past its receive buffer would be dropped by the kernel).
+    cangen "$iface" -I 123 -L 8 -D r -g 1 -n 1000 && cangen "$iface" -I 7E5 -L 8 -D r -g 1 -n 1000 || ok=1
+    sleep 1
+    kill -0 "$can_daemon_pid" || ok=1
+    can_stop
+    grep -qE "CAN fault|-> Fault" "$daemon_log" && { echo "    fault on noise"; ok=1; }
+    local ignored
+    ignored=$(grep "CAN counters" "$daemon_log" | tail -n1 | sed -n 's/.*(ignored \([0-9]*\),.*/\1/p')
+    grep "CAN counters" "$daemon_log" | tail -n1 | sed 's/^.*CAN counters/    counters/'
+    echo "    ignored frames: ${ignored:-?}"
+    ((${ignored:-0} >= 2000)) || ok=1
+    return $ok
+}
+
+case_extra_tdcimd_bus_off() {
+    can_start || { can_stop; return 1; }
+    local ok=0
+    # An error frame with CAN_ERR_BUSOFF (cansend: an id with bit 29 set is an error frame).
+    cansend "$iface" 20000040#0000000000000000
+    can_wait_log "CAN fault: CAN bus-off" 60 || ok=1
+    can_wait_log "-> Fault" 60 || ok=1
+    grep -E "CAN fault|-> Fault" "$daemon_log" | head -2 | sed 's/^/    /'
+    can_stop
+    return $ok
+}
