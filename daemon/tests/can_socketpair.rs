@@ -455,7 +455,10 @@ fn the_rt_loop_tracks_the_scara_circle_over_can() {
     scenario.trajectory.sample(0.0, &mut start);
     let q0_rad = [start.q_rad[0], start.q_rad[1]];
     let (master_side, drive_side) = pair();
-    let settings = settings(LOOP_PERIOD_NS, true, 5);
+    let mut settings = settings(LOOP_PERIOD_NS, true, 5);
+    // Lockstep: the loop waits for the answer, so the receive window only bounds a stall (a
+    // loaded machine can take milliseconds to schedule the drive thread).
+    settings.receive_window_ns = 500_000_000;
     let (mut monitor, reporter) = monitor_channel();
     let mut backend = CanBackend::from_socket(master_side, &settings, Some(reporter)).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
