@@ -18,6 +18,7 @@
 //! | following error | \|q_des − q\| > limit (after the step) | `FAULT_FOLLOWING_ERROR` | controlled stop |
 //! | torque saturation | a joint saturated for ≥ N steps in a row | `FAULT_TORQUE_SATURATED` | controlled stop |
 //! | NaN/Inf torque | the step's torque (never sent) | `FAULT_NON_FINITE` | torque off |
+//! | stop at rest ([`RestMonitor`]) | a controlled stop's plan ended, some \|qd\| ≥ `safety.rest_velocity_rad_s` still `safety.stop_timeout_s` later | `FAULT_STOP_TIMEOUT` | torque off |
 
 use core::fmt;
 
@@ -25,7 +26,8 @@ use tdcim_control::MAX_JOINTS;
 use tdcim_shm_types::{
     FAULT_ABI_MISMATCH, FAULT_BACKEND, FAULT_ENCODER_FROZEN, FAULT_ESTOP, FAULT_FOLLOWING_ERROR,
     FAULT_LIMIT_EXCEEDED, FAULT_NON_FINITE, FAULT_OVERRUN, FAULT_PLANT, FAULT_SENSOR_STALE,
-    FAULT_TORQUE_SATURATED, FAULT_VELOCITY_LIMIT, JOINT_STATUS_FAULT, PLANT_FAULT, SensorFrame,
+    FAULT_STOP_TIMEOUT, FAULT_TORQUE_SATURATED, FAULT_VELOCITY_LIMIT, JOINT_STATUS_FAULT,
+    PLANT_FAULT, SensorFrame,
 };
 
 /// A fault the drive backend raises (the CAN backend will; the iceoryx2 backend has none).
@@ -172,6 +174,17 @@ pub enum Fault {
     },
     /// Emergency stop requested by a client.
     EStop,
+    /// A controlled stop's plan ended but the joints did not come to rest in time.
+    StopTimeout {
+        /// The fastest joint at the timeout.
+        joint: u8,
+        /// Its measured velocity, rad/s.
+        qd_rad_s: f64,
+        /// The rest threshold, rad/s.
+        rest_rad_s: f64,
+        /// How long after the plan ended, s.
+        after_s: f64,
+    },
 }
 
 impl Fault {
@@ -190,6 +203,7 @@ impl Fault {
             Fault::FollowingError { .. } => FAULT_FOLLOWING_ERROR,
             Fault::TorqueSaturated { .. } => FAULT_TORQUE_SATURATED,
             Fault::EStop => FAULT_ESTOP,
+            Fault::StopTimeout { .. } => FAULT_STOP_TIMEOUT,
         }
     }
 
@@ -287,6 +301,16 @@ impl fmt::Display for Fault {
                 write!(f, "joint {joint} torque saturated for {cycles} cycles")
             }
             Fault::EStop => write!(f, "emergency stop requested"),
+            Fault::StopTimeout {
+                joint,
+                qd_rad_s,
+                rest_rad_s,
+                after_s,
+            } => write!(
+                f,
+                "controlled stop not at rest {after_s:.3} s after its plan ended: joint {joint} \
+                 still at {qd_rad_s:.4} rad/s (rest below {rest_rad_s:.4} rad/s)"
+            ),
         }
     }
 }
@@ -324,6 +348,12 @@ pub struct SafetyLimits {
     pub stop_jerk_rad_s3: [f64; MAX_JOINTS],
     /// Torque off once the controlled stop is done.
     pub torque_off_after_stop: bool,
+    /// A stop is at rest below this measured |qd| on every joint, rad/s.
+    pub rest_velocity_rad_s: f64,
+    /// ... for this many fresh frames in a row.
+    pub rest_cycles: u32,
+    /// A stop not at rest this long after its plan ended: [`Fault::StopTimeout`], s.
+    pub stop_timeout_s: f64,
 }
 
 /// Largest deadline window.
@@ -349,6 +379,10 @@ impl SafetyLimits {
             stop_accel_rad_s2: [20.0; MAX_JOINTS],
             stop_jerk_rad_s3: [400.0; MAX_JOINTS],
             torque_off_after_stop: true,
+            // Off: a stop is done when its plan ends (`from_config` arms it).
+            rest_velocity_rad_s: f64::INFINITY,
+            rest_cycles: 1,
+            stop_timeout_s: f64::INFINITY,
         }
     }
 
@@ -376,7 +410,93 @@ impl SafetyLimits {
         limits.stop_accel_rad_s2 = safety.stop_accel_rad_s2.to_array(n);
         limits.stop_jerk_rad_s3 = safety.stop_jerk_rad_s3.to_array(n);
         limits.torque_off_after_stop = safety.torque_off_after_stop;
+        limits.rest_velocity_rad_s = safety.rest_velocity_rad_s;
+        limits.rest_cycles = safety.rest_cycles.max(1);
+        limits.stop_timeout_s = safety.stop_timeout_s;
         limits
+    }
+}
+
+/// Whether a controlled stop has come to rest (see [`RestMonitor::update`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum StopProgress {
+    /// The plan still runs, or the joints still move.
+    Moving,
+    /// The plan has ended and every joint stayed below the rest velocity long enough.
+    AtRest,
+    /// Not at rest `stop_timeout_s` after the plan ended.
+    TimedOut(Fault),
+}
+
+/// Judges a controlled stop by the measured velocities, not by its plan alone: the plan ending
+/// (`JointSpline::fill_stop` from the measured state) says nothing about a joint an external
+/// force keeps moving. Fixed-size state, no clock (the caller passes the stop's time).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RestMonitor {
+    still_frames: u32,
+}
+
+impl RestMonitor {
+    /// A monitor for a new stop.
+    pub const fn new() -> RestMonitor {
+        RestMonitor { still_frames: 0 }
+    }
+
+    /// Forgets the count (a new stop begins).
+    pub fn reset(&mut self) {
+        self.still_frames = 0;
+    }
+
+    /// One cycle of a stop: `fresh` and `qd` the measurement (used joints only), `plan_ended`
+    /// whether the stop's plan has ended, `since_plan_end_s` how long ago (0 before).
+    pub fn update(
+        &mut self,
+        limits: &SafetyLimits,
+        fresh: bool,
+        qd: &[f64],
+        plan_ended: bool,
+        since_plan_end_s: f64,
+    ) -> StopProgress {
+        let n = limits.n_joints.min(qd.len());
+        let mut fastest = (0_usize, 0.0_f64);
+        let mut all_slow = true;
+        for (joint_idx, &velocity) in qd.iter().enumerate().take(n) {
+            // NaN counts as moving (the sensing monitors cut the torque for it anyway).
+            all_slow &= velocity.abs() < limits.rest_velocity_rad_s;
+            if velocity.is_nan() || velocity.abs() > fastest.1.abs() {
+                fastest = (joint_idx, velocity);
+                if velocity.is_nan() {
+                    break;
+                }
+            }
+        }
+        if fresh {
+            if all_slow {
+                self.still_frames = self.still_frames.saturating_add(1);
+            } else {
+                self.still_frames = 0;
+            }
+        }
+        if plan_ended && self.still_frames >= limits.rest_cycles.max(1) {
+            return StopProgress::AtRest;
+        }
+        // A NaN time counts as overdue.
+        let overdue = since_plan_end_s >= limits.stop_timeout_s || since_plan_end_s.is_nan();
+        if plan_ended && overdue {
+            return StopProgress::TimedOut(Fault::StopTimeout {
+                joint: fastest.0 as u8,
+                qd_rad_s: fastest.1,
+                rest_rad_s: limits.rest_velocity_rad_s,
+                after_s: since_plan_end_s,
+            });
+        }
+        StopProgress::Moving
+    }
+}
+
+impl Default for RestMonitor {
+    fn default() -> Self {
+        RestMonitor::new()
     }
 }
 
@@ -821,5 +941,65 @@ mod tests {
             })
         );
         assert_eq!(monitors.check_output(&zero, &zero, 0), None);
+    }
+
+    #[test]
+    fn rest_needs_the_plan_ended_and_slow_joints_for_n_frames_else_times_out() {
+        let mut limits = SafetyLimits::minimal(2, 3);
+        limits.rest_velocity_rad_s = 0.01;
+        limits.rest_cycles = 3;
+        limits.stop_timeout_s = 1.0;
+        let mut rest = RestMonitor::new();
+        // The plan has ended but the shoulder still moves at 7 rad/s: moving.
+        assert_eq!(
+            rest.update(&limits, true, &[7.0, 0.0], true, 0.1),
+            StopProgress::Moving
+        );
+        // Slow, but the plan still runs: moving, however long.
+        for _ in 0..5 {
+            assert_eq!(
+                rest.update(&limits, true, &[0.001, -0.002], false, 0.0),
+                StopProgress::Moving
+            );
+        }
+        assert_eq!(
+            rest.update(&limits, true, &[0.001, -0.002], true, 0.0),
+            StopProgress::AtRest
+        );
+        // One fast frame starts the count again; missed frames do not count.
+        rest.reset();
+        rest.update(&limits, true, &[0.0, 0.0], true, 0.0);
+        rest.update(&limits, true, &[0.0, 0.02], true, 0.0);
+        rest.update(&limits, false, &[0.0, 0.0], true, 0.0);
+        rest.update(&limits, true, &[0.0, 0.0], true, 0.0);
+        assert_eq!(
+            rest.update(&limits, true, &[0.0, 0.0], true, 0.0),
+            StopProgress::Moving
+        );
+        assert_eq!(
+            rest.update(&limits, true, &[0.0, 0.0], true, 0.0),
+            StopProgress::AtRest
+        );
+        // Still moving when the timeout passes: the fault names the fastest joint.
+        rest.reset();
+        match rest.update(&limits, true, &[0.5, -7.0], true, 1.0) {
+            StopProgress::TimedOut(fault) => {
+                assert_eq!(fault.code(), FAULT_STOP_TIMEOUT);
+                assert_eq!(fault.reaction(), Reaction::TorqueOff);
+                assert!(matches!(
+                    fault,
+                    Fault::StopTimeout { joint: 1, qd_rad_s, .. } if qd_rad_s == -7.0
+                ));
+            }
+            other => panic!("{other:?}"),
+        }
+        // NaN is never at rest.
+        rest.reset();
+        for _ in 0..5 {
+            assert_ne!(
+                rest.update(&limits, true, &[f64::NAN, 0.0], true, 0.5),
+                StopProgress::AtRest
+            );
+        }
     }
 }

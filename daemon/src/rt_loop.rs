@@ -21,7 +21,7 @@ use tdcim_shm_types::{
 };
 
 use crate::backend::{Plant, PlantIo};
-use crate::monitors::{Monitors, SafetyLimits, SensingInput};
+use crate::monitors::{Monitors, RestMonitor, SafetyLimits, SensingInput, StopProgress};
 use crate::ring::{
     Event, Handover, Reference, ReferenceSlot, RtCommand, RtEnds, SharedStatus, TelemetryRecord,
 };
@@ -134,6 +134,8 @@ pub struct RtLoop {
     fault_stop_start_ns: u64,
     fault_stop_duration_s: f64,
     reaction_done: bool,
+    /// Whether the stop in progress (Stopping or the fault reaction's) is at rest.
+    rest: RestMonitor,
     last_overrun: bool,
     active: Box<ReferenceSlot>,
     next: Option<Box<ReferenceSlot>>,
@@ -225,6 +227,7 @@ impl RtLoop {
             fault_stop_start_ns: 0,
             fault_stop_duration_s: 0.0,
             reaction_done: false,
+            rest: RestMonitor::new(),
             last_overrun: false,
             active,
             next: initial,
@@ -299,6 +302,7 @@ impl RtLoop {
         let min_duration_s = 2.0 * Nanos(self.settings.period_ns).as_secs_f64();
         self.fault_stop_start_ns = measurement_ns;
         self.reaction_done = false;
+        self.rest.reset();
         self.fault_stop_duration_s =
             match self.fault_stop.fill_stop(&state, &limits, min_duration_s) {
                 Ok(duration_s) => duration_s,
@@ -646,6 +650,7 @@ impl RtLoop {
                     self.drop_pending_handovers();
                     self.stop_elapsed_s = 0.0;
                     self.stop_done = false;
+                    self.rest.reset();
                     self.stop_duration_s = self
                         .stop_spline
                         .fill_stop(
@@ -875,6 +880,35 @@ impl RtLoop {
         } else if request.is_some() {
             self.reset_wait_cycles = 0;
         }
+        // A stop is done when its plan has ended and the measured joints are at rest.
+        let stop_progress = match (self.supervisor.state(), self.supervisor.fault_torque()) {
+            (State::Stopping, _) => {
+                let since_plan_end_s = (self.stop_elapsed_s - self.stop_duration_s).max(0.0);
+                self.rest.update(
+                    self.monitors.limits(),
+                    fresh && header_ok && finite,
+                    &self.sensor.qd_rad_s[..n],
+                    self.stop_done,
+                    since_plan_end_s,
+                )
+            }
+            (State::Fault, FaultTorque::Stopping) => {
+                let now_ns = if lockstep {
+                    self.sensor.sim_time_ns
+                } else {
+                    self.sensor.monotonic_ns
+                };
+                let t_s = Nanos(now_ns.saturating_sub(self.fault_stop_start_ns)).as_secs_f64();
+                self.rest.update(
+                    self.monitors.limits(),
+                    fresh && header_ok && finite,
+                    &self.sensor.qd_rad_s[..n],
+                    self.reaction_done,
+                    (t_s - self.fault_stop_duration_s).max(0.0),
+                )
+            }
+            _ => StopProgress::Moving,
+        };
         let trajectory_ready = self.next.is_some()
             || self.stream_starting
             || !matches!(self.active.reference, Reference::Empty);
@@ -888,6 +922,7 @@ impl RtLoop {
             trajectory_done: self.trajectory_done,
             stop_done: self.stop_done,
             reaction_done: self.reaction_done,
+            stop_progress,
         };
         let transitions = self.supervisor.step(&input);
         // Lockstep measures on the plant's clock; real time on the sensor's monotonic stamp.

@@ -133,6 +133,16 @@ pub struct SafetySection {
     /// the stop position with torque on until ResetFault (`false`, for arms under gravity).
     #[serde(default = "default_true")]
     pub torque_off_after_stop: bool,
+    /// A controlled stop is at rest once its plan has ended and every joint's measured |qd|
+    /// has stayed below this for `rest_cycles` fresh frames, rad/s.
+    #[serde(default = "default_rest_velocity")]
+    pub rest_velocity_rad_s: f64,
+    /// Fresh frames in a row below `rest_velocity_rad_s` that make "at rest" (>= 1).
+    #[serde(default = "default_rest_cycles")]
+    pub rest_cycles: u32,
+    /// A controlled stop not at rest this long after its plan ended: torque off, s.
+    #[serde(default = "default_stop_timeout")]
+    pub stop_timeout_s: f64,
 }
 
 fn default_sensor_max_age_us() -> u32 {
@@ -168,6 +178,15 @@ fn default_stop_jerk() -> PerJoint {
 fn default_true() -> bool {
     true
 }
+fn default_rest_velocity() -> f64 {
+    0.01
+}
+fn default_rest_cycles() -> u32 {
+    5
+}
+fn default_stop_timeout() -> f64 {
+    1.0
+}
 
 impl Default for SafetySection {
     fn default() -> Self {
@@ -184,6 +203,9 @@ impl Default for SafetySection {
             stop_accel_rad_s2: default_stop_accel(),
             stop_jerk_rad_s3: default_stop_jerk(),
             torque_off_after_stop: true,
+            rest_velocity_rad_s: default_rest_velocity(),
+            rest_cycles: default_rest_cycles(),
+            stop_timeout_s: default_stop_timeout(),
         }
     }
 }
@@ -230,6 +252,14 @@ impl SafetySection {
             .validate("safety.stop_accel_rad_s2", n_joints)?;
         self.stop_jerk_rad_s3
             .validate("safety.stop_jerk_rad_s3", n_joints)?;
+        check_finite_positive("safety.rest_velocity_rad_s", self.rest_velocity_rad_s)?;
+        if self.rest_cycles == 0 {
+            return fail(
+                "safety.rest_cycles",
+                "0 is invalid, expected at least 1".to_string(),
+            );
+        }
+        check_finite_positive("safety.stop_timeout_s", self.stop_timeout_s)?;
         Ok(())
     }
 }

@@ -15,7 +15,9 @@
 //! | Ready | Start, a trajectory is prepared | Running | on |
 //! | Running | trajectory done | Ready (hold its end) | on |
 //! | Running | Stop / SIGTERM | Stopping (time-scaled deceleration along the path) | on |
-//! | Stopping | at rest | Ready | on |
+//! | Stopping | plan ended and measured at rest ([`crate::monitors::RestMonitor`]) | Ready | on |
+//! | Stopping or Fault (stopping) | not at rest `stop_timeout_s` after the plan ended | Fault (`FAULT_STOP_TIMEOUT`, or escalated) | off at once |
+//! | Fault (stopping) | soft position limit crossed (stop not started by one) | Fault (escalated) | off at once |
 //! | any | monitor fault, reaction *torque off* (sensing invalid, NaN torque, E-stop, backend) | Fault | off at once |
 //! | any but Fault | monitor fault, reaction *controlled stop* (sensing valid) | Fault, jerk-limited stop from the measured state | on during the stop, then off (`safety.torque_off_after_stop`) or hold |
 //! | Fault (stopping/holding) | a torque-off fault | Fault (escalated) | off at once |
@@ -32,10 +34,11 @@
 use core::fmt;
 
 use tdcim_shm_types::{
-    FAULT_ESTOP, FAULT_NONE, STATE_FAULT, STATE_INIT, STATE_READY, STATE_RUNNING, STATE_STOPPING,
+    FAULT_ESTOP, FAULT_LIMIT_EXCEEDED, FAULT_NONE, STATE_FAULT, STATE_INIT, STATE_READY,
+    STATE_RUNNING, STATE_STOPPING,
 };
 
-use crate::monitors::{Fault, Reaction};
+use crate::monitors::{Fault, Reaction, StopProgress};
 
 /// The daemon's state.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -116,10 +119,14 @@ pub struct CycleInput {
     pub trajectory_ready: bool,
     /// The running trajectory reached its end this cycle.
     pub trajectory_done: bool,
-    /// The controlled stop came to rest this cycle.
+    /// The controlled stop's plan (Stopping) has ended.
     pub stop_done: bool,
-    /// The fault reaction's controlled stop came to rest.
+    /// The fault reaction's stop plan has ended.
     pub reaction_done: bool,
+    /// Whether the stop in progress (either) is at rest by the measured velocities
+    /// ([`crate::monitors::RestMonitor`]). A stop is done only when its plan has ended *and*
+    /// this is `AtRest`; `TimedOut` cuts the torque.
+    pub stop_progress: StopProgress,
 }
 
 impl CycleInput {
@@ -134,6 +141,7 @@ impl CycleInput {
         trajectory_done: false,
         stop_done: false,
         reaction_done: false,
+        stop_progress: StopProgress::Moving,
     };
 }
 
@@ -295,7 +303,15 @@ impl Supervisor {
             self.go(out, State::Fault, fault.code(), Reason::Fault(fault));
             return true;
         }
-        if reaction == Reaction::TorqueOff && self.fault_torque != FaultTorque::Off {
+        // A soft limit crossed during the reaction's stop: the stop does not hold the arm
+        // (an external force, a torque limit too low); cut the torque. A stop that a soft
+        // limit started is judged by its rest monitor instead.
+        let limit_during_stop = matches!(fault, Fault::PositionLimit { .. })
+            && self.fault_torque == FaultTorque::Stopping
+            && self.fault_code != FAULT_LIMIT_EXCEEDED;
+        if (reaction == Reaction::TorqueOff || limit_during_stop)
+            && self.fault_torque != FaultTorque::Off
+        {
             self.fault_torque = FaultTorque::Off;
             let code = self.fault_code;
             self.go(out, State::Fault, code, Reason::Escalated(fault));
@@ -353,14 +369,24 @@ impl Supervisor {
                 _ => out.rejected = Some(request),
             }
         }
+        let at_rest = input.stop_progress == StopProgress::AtRest;
         match self.state {
             State::Running if input.trajectory_done => {
                 self.go(&mut out, State::Ready, FAULT_NONE, Reason::TrajectoryDone)
             }
-            State::Stopping if input.stop_done => {
+            State::Stopping | State::Fault
+                if let StopProgress::TimedOut(fault) = input.stop_progress
+                    && (self.state == State::Stopping
+                        || self.fault_torque == FaultTorque::Stopping) =>
+            {
+                self.enter_fault(&mut out, fault);
+            }
+            State::Stopping if input.stop_done && at_rest => {
                 self.go(&mut out, State::Ready, FAULT_NONE, Reason::StopDone)
             }
-            State::Fault if self.fault_torque == FaultTorque::Stopping && input.reaction_done => {
+            State::Fault
+                if self.fault_torque == FaultTorque::Stopping && input.reaction_done && at_rest =>
+            {
                 self.fault_torque = if self.torque_off_after_stop {
                     FaultTorque::Off
                 } else {
@@ -505,8 +531,15 @@ mod tests {
             ..CycleInput::GOOD
         });
         assert_eq!(supervisor.state(), State::Stopping);
+        // The plan has ended but the joints still move: not done.
         supervisor.step(&CycleInput {
             stop_done: true,
+            ..CycleInput::GOOD
+        });
+        assert_eq!(supervisor.state(), State::Stopping);
+        supervisor.step(&CycleInput {
+            stop_done: true,
+            stop_progress: StopProgress::AtRest,
             ..CycleInput::GOOD
         });
         assert_eq!(supervisor.state(), State::Ready);
@@ -548,8 +581,21 @@ mod tests {
                 ..CycleInput::GOOD
             });
             assert_eq!(out.iter().count(), 0);
+            // Plan ended, still moving; at rest, plan still running: neither is done.
             let out = supervisor.step(&CycleInput {
                 reaction_done: true,
+                ..CycleInput::GOOD
+            });
+            assert_eq!(out.iter().count(), 0);
+            let out = supervisor.step(&CycleInput {
+                stop_progress: StopProgress::AtRest,
+                ..CycleInput::GOOD
+            });
+            assert_eq!(out.iter().count(), 0);
+            assert_eq!(supervisor.fault_torque(), FaultTorque::Stopping);
+            let out = supervisor.step(&CycleInput {
+                reaction_done: true,
+                stop_progress: StopProgress::AtRest,
                 ..CycleInput::GOOD
             });
             assert_eq!(
@@ -605,5 +651,106 @@ mod tests {
         });
         assert_eq!(supervisor.state(), State::Fault);
         assert!(!supervisor.torque_on());
+    }
+
+    fn timeout() -> Fault {
+        Fault::StopTimeout {
+            joint: 0,
+            qd_rad_s: 7.0,
+            rest_rad_s: 0.01,
+            after_s: 1.0,
+        }
+    }
+
+    #[test]
+    fn a_fault_stop_that_does_not_come_to_rest_times_out_to_torque_off() {
+        let mut supervisor = Supervisor::new(false);
+        supervisor.step(&CycleInput::GOOD);
+        supervisor.output_fault(Fault::FollowingError {
+            joint: 0,
+            e_rad: 0.2,
+            limit_rad: 0.1,
+        });
+        assert_eq!(supervisor.fault_torque(), FaultTorque::Stopping);
+        let out = supervisor.step(&CycleInput {
+            reaction_done: true,
+            stop_progress: StopProgress::TimedOut(timeout()),
+            ..CycleInput::GOOD
+        });
+        let transition = out.iter().next().copied().unwrap();
+        assert_eq!(transition.reason, Reason::Escalated(timeout()));
+        assert_eq!(transition.torque, FaultTorque::Off);
+        assert!(!supervisor.torque_on());
+        // The first cause is kept; never "stop at rest" afterwards.
+        assert_eq!(supervisor.fault_code(), FAULT_FOLLOWING_ERROR);
+        let out = supervisor.step(&CycleInput {
+            reaction_done: true,
+            stop_progress: StopProgress::AtRest,
+            ..CycleInput::GOOD
+        });
+        assert_eq!(out.iter().count(), 0);
+    }
+
+    #[test]
+    fn an_operator_stop_that_does_not_come_to_rest_faults_with_torque_off() {
+        let mut supervisor = Supervisor::new(true);
+        supervisor.step(&CycleInput {
+            trajectory_ready: true,
+            request: Some(Request::Start),
+            ..CycleInput::GOOD
+        });
+        supervisor.step(&CycleInput {
+            request: Some(Request::Stop),
+            ..CycleInput::GOOD
+        });
+        assert_eq!(supervisor.state(), State::Stopping);
+        supervisor.step(&CycleInput {
+            stop_done: true,
+            stop_progress: StopProgress::TimedOut(timeout()),
+            ..CycleInput::GOOD
+        });
+        assert_eq!(supervisor.state(), State::Fault);
+        assert_eq!(supervisor.fault_code(), tdcim_shm_types::FAULT_STOP_TIMEOUT);
+        assert!(!supervisor.torque_on());
+    }
+
+    #[test]
+    fn a_soft_limit_crossed_during_a_fault_stop_cuts_the_torque() {
+        let limit = Fault::PositionLimit {
+            joint: 0,
+            q_rad: 2.6,
+            min_rad: -2.5,
+            max_rad: 2.5,
+        };
+        let mut supervisor = Supervisor::new(false);
+        supervisor.step(&CycleInput::GOOD);
+        supervisor.output_fault(Fault::FollowingError {
+            joint: 0,
+            e_rad: 0.2,
+            limit_rad: 0.1,
+        });
+        let out = supervisor.step(&CycleInput {
+            fault: Some(limit),
+            ..CycleInput::GOOD
+        });
+        assert_eq!(
+            out.iter().next().map(|t| t.reason),
+            Some(Reason::Escalated(limit))
+        );
+        assert!(!supervisor.torque_on());
+        assert_eq!(supervisor.fault_code(), FAULT_FOLLOWING_ERROR);
+        // A stop started by the soft limit itself keeps running (its rest monitor judges it).
+        let mut supervisor = Supervisor::new(false);
+        supervisor.step(&CycleInput::GOOD);
+        supervisor.step(&CycleInput {
+            fault: Some(limit),
+            ..CycleInput::GOOD
+        });
+        assert_eq!(supervisor.fault_torque(), FaultTorque::Stopping);
+        supervisor.step(&CycleInput {
+            fault: Some(limit),
+            ..CycleInput::GOOD
+        });
+        assert_eq!(supervisor.fault_torque(), FaultTorque::Stopping);
     }
 }

@@ -152,6 +152,8 @@ fn all_monitors_armed() -> tdcimd::monitors::SafetyLimits {
     limits.torque_saturation_cycles = u32::MAX;
     limits.deadline_misses = 1_024;
     limits.deadline_window_cycles = 1_024;
+    // The stub moves at up to 0.1 rad/s whatever the command: count that as rest.
+    limits.rest_velocity_rad_s = 1.0;
     limits
 }
 

@@ -45,6 +45,8 @@ pub const FAULT_ENCODER_FROZEN: u32 = 11;
 pub const FAULT_BACKEND: u32 = 12;
 /// Fault code: a joint's velocity exceeded its limit.
 pub const FAULT_VELOCITY_LIMIT: u32 = 13;
+/// Fault code: a controlled stop did not come to rest in time (torque off).
+pub const FAULT_STOP_TIMEOUT: u32 = 14;
 
 /// `TelemetryFrame::flags` / `StatusReport::flags` bit: the trajectory is held (paused).
 pub const TELEMETRY_FLAG_HOLDING: u32 = 1 << 0;
@@ -195,6 +197,7 @@ pub const fn fault_name(fault_code: u32) -> &'static str {
         FAULT_ENCODER_FROZEN => "encoder-frozen",
         FAULT_BACKEND => "backend",
         FAULT_VELOCITY_LIMIT => "velocity-limit",
+        FAULT_STOP_TIMEOUT => "stop-timeout",
         _ => "unknown",
     }
 }

@@ -603,6 +603,120 @@ fn disturbance_beyond_the_following_error_limit() {
     );
 }
 
+/// The cycle numbers of the daemon's log lines that contain `what` (ANSI colours removed).
+fn logged_cycles(stderr: &str, what: &str) -> Vec<u64> {
+    stderr
+        .lines()
+        .filter(|line| line.contains(what))
+        .filter_map(|line| {
+            let mut plain = String::new();
+            let mut in_escape = false;
+            for c in line.chars() {
+                match (in_escape, c) {
+                    (false, '\u{1b}') => in_escape = true,
+                    (true, 'm') => in_escape = false,
+                    (true, _) => {}
+                    (false, c) => plain.push(c),
+                }
+            }
+            let (_, after) = plain.rsplit_once("cycle=")?;
+            after
+                .split(|c: char| !c.is_ascii_digit())
+                .next()?
+                .parse()
+                .ok()
+        })
+        .collect()
+}
+
+/// A colleague's report: a 28 Nm push (torque limit 20 Nm) held for 500 cycles carried the
+/// shoulder past its ±2.5 rad soft limit, and the fault's stop said "stop at rest" when its
+/// plan ended, with the arm still at 7 rad/s. A stop is at rest only when the measured
+/// velocities are; a soft limit crossed during the stop cuts the torque.
+#[test]
+fn a_long_push_is_never_declared_at_rest_while_the_arm_moves() {
+    let _serial = serial();
+    let mut rig = start("long-push", &["disturbance-nm=0:28@1500+500"]);
+    rig.client
+        .wait_state(STATE_FAULT, Some(FAULT_FOLLOWING_ERROR), "following error");
+    // The reaction ends: at rest, or torque off (escalated: soft limit or stop timeout).
+    let ended = wait_until(Duration::from_secs(15), || {
+        let stderr = rig.daemon.stderr();
+        stderr.contains("fault reaction: stop at rest")
+            || stderr.contains("during the fault reaction")
+    });
+    assert!(
+        ended,
+        "the fault stop never ended:\n{}",
+        rig.daemon.stderr()
+    );
+    // Let the push end and the arm settle or coast, then stop the processes.
+    let cycle_now = rig.client.status().cycle;
+    wait_until(Duration::from_secs(10), || {
+        rig.client.status().cycle > cycle_now + 1_000
+    });
+    assert!(rig.daemon.is_running(), "{}", rig.daemon.stderr());
+    let stderr = rig.daemon.stderr();
+    let csv = finish(&mut rig);
+    let (cycle, state) = (csv.column("cycle"), csv.column("state"));
+    let (qd0, qd1) = (
+        csv.column("qd_rad_s_shoulder"),
+        csv.column("qd_rad_s_elbow"),
+    );
+    let (q0, tau0) = (csv.column("q_rad_shoulder"), csv.column("tau_nm_shoulder"));
+    let value = |row: &Vec<String>, column: usize| row[column].parse::<f64>().unwrap();
+    let row_of = |at: u64| {
+        csv.rows
+            .iter()
+            .find(|row| row[cycle].parse::<u64>().ok() == Some(at))
+            .unwrap_or_else(|| panic!("no row of cycle {at}"))
+    };
+    let fault_row = csv.rows.iter().position(|row| row[state] == "4").unwrap();
+    let peak_q = csv.rows[fault_row..]
+        .iter()
+        .map(|row| value(row, q0).abs())
+        .fold(0.0, f64::max);
+    let at_rest = logged_cycles(&stderr, "stop at rest");
+    let escalated = logged_cycles(&stderr, "during the fault reaction");
+    println!(
+        "long push: fault at cycle {}, peak |q_shoulder| {peak_q:.3} rad in Fault, \
+         at rest at {at_rest:?}, escalated at {escalated:?}",
+        csv.rows[fault_row][cycle]
+    );
+    for &rest_cycle in &at_rest {
+        let row = row_of(rest_cycle);
+        let (v0, v1) = (value(row, qd0), value(row, qd1));
+        assert!(
+            v0.abs() < 0.01 && v1.abs() < 0.01,
+            "\"stop at rest\" at cycle {rest_cycle} with qd = [{v0}, {v1}] rad/s"
+        );
+    }
+    // Not at rest (the push outlasts the stop plan, the torque limit is below the push): the
+    // reaction ends in torque off, a soft limit or the stop timeout named, zero torque from
+    // that cycle on. (Measured: the shoulder peaks at 2.494 rad, just inside the limit, then
+    // is still at 0.31 rad/s 1 s after the plan ended: stop timeout.)
+    if at_rest.is_empty() {
+        let off_cycle = *escalated
+            .first()
+            .unwrap_or_else(|| panic!("neither at rest nor torque off:\n{stderr}"));
+        assert!(
+            stderr.contains("outside its soft limits") || stderr.contains("not at rest"),
+            "{stderr}"
+        );
+        let off_row = csv
+            .rows
+            .iter()
+            .position(|row| row[cycle].parse::<u64>().ok() == Some(off_cycle))
+            .unwrap();
+        assert!(
+            csv.rows[off_row..]
+                .iter()
+                .all(|row| row[state] == "4" && value(row, tau0) == 0.0),
+            "torque after the escalation at cycle {off_cycle}"
+        );
+    }
+}
+
 fn outcome_cycle_of_seq(csv: &Csv, seq: u64) -> u64 {
     let row = csv
         .rows
