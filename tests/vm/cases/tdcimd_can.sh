@@ -39,12 +39,9 @@ can_start() {
     candump -L "$iface" >"$can_log" &
     can_dump_pid=$!
     sleep 0.3
-    # The drives are hardware of their own on a real bus: here they run SCHED_FIFO 70 (below
-    # tdcimd's RT thread at 80, above everything else), else under TCG and host load their
-    # TPDOs came 10-40 ms late (seen in candump: misses, then faults).
-    local rt=()
-    command -v chrt >/dev/null && rt=(chrt -f 70)
-    "${rt[@]}" "$plant_sim" serve "$can_dir/circle-vm.toml" --can "$iface" --nodes 1,2 \
+    # Not under chrt: with the drives at SCHED_FIFO (70 or 90) the VM hung after the first
+    # cases (two runs); at SCHED_OTHER their TPDOs are often 10-40 ms late under TCG.
+    "$plant_sim" serve "$can_dir/circle-vm.toml" --can "$iface" --nodes 1,2 \
         --watchdog-ms 2000 >"$can_dir/plant.log" 2>&1 &
     can_plant_pid=$!
     sleep 0.5
