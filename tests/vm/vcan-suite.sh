@@ -196,9 +196,11 @@ case_noise_ignored() {
 
 case_rust_vcan_tests() {
     local test_bin
-    # Built on the host by `cargo test -p tdcim-plant-sim --no-run`.
-    test_bin=$(find "$root/target/debug/deps" -maxdepth 1 -type f -executable -name 'can_vcan-*' \
-        -printf '%T@ %p\n' 2>/dev/null | sort -n | tail -n1 | cut -d' ' -f2)
+    # Built on the host by `cargo test [--release] -p tdcim-plant-sim --no-run` (the newest of
+    # the release and debug builds).
+    test_bin=$(find "$root/target/release/deps" "$root/target/debug/deps" -maxdepth 1 -type f \
+        -executable -name 'can_vcan-*' -printf '%T@ %p\n' 2>/dev/null | sort -n | tail -n1 |
+        cut -d' ' -f2)
     if [[ -z $test_bin ]]; then
         echo "    can_vcan test binary not built: cargo test -p tdcim-plant-sim --no-run"
         return 1
