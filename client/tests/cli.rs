@@ -559,6 +559,12 @@ fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
         message.contains("spliced onto 11"),
         "the daemon did not splice: {spliced}"
     );
+    // The RT thread takes the splice over at its junction, up to splice_lead_s later; until
+    // then the daemon still runs 11 and would queue behind it. Wait for the hand-over.
+    let spliced_in = tdcim_tests::wait_until(Duration::from_secs(10), || {
+        daemon.stderr().contains("trajectory 12 spliced in")
+    });
+    assert!(spliced_in, "the splice never took effect: {}", daemon.stderr());
     let queued = upload("13", "--queue");
     let message = queued["message"].as_str().unwrap_or_default();
     assert!(
