@@ -56,25 +56,25 @@ pub fn client_node(name: &str, handle_signals: bool) -> anyhow::Result<Node<ipc:
         .signal_handling_mode(mode)
         .create::<ipc::Service>()
         .map_err(|error| {
-            if root_path_denied() {
-                anyhow::Error::new(Failure::permission_denied())
+            if let Some(root_path) = root_path_denied() {
+                anyhow::Error::new(Failure::permission_denied(&root_path))
             } else {
                 anyhow::anyhow!("cannot create an iceoryx2 node: {error:?}")
             }
         })
 }
 
-/// Whether this user may not enter the iceoryx2 root path: the installed one,
+/// The iceoryx2 root path, when this user may not enter it: the installed one,
 /// `/run/tdcim`, is `tdcim:tdcim 0770`, so only members of group `tdcim` get in.
-fn root_path_denied() -> bool {
+fn root_path_denied() -> Option<String> {
     let root_path = iceoryx2::config::Config::global_config()
         .global
         .root_path()
         .to_string();
-    matches!(
-        std::fs::read_dir(&root_path),
-        Err(error) if error.kind() == std::io::ErrorKind::PermissionDenied
-    )
+    match std::fs::read_dir(&root_path) {
+        Err(error) if error.kind() == std::io::ErrorKind::PermissionDenied => Some(root_path),
+        _ => None,
+    }
 }
 
 /// The iceoryx2 service name of `base` under `instance`.

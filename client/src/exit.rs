@@ -31,12 +31,21 @@ impl Failure {
     }
 
     /// Exit code 1: this user may not use the daemon's shared memory.
-    pub fn permission_denied() -> Failure {
+    pub fn permission_denied(root_path: &str) -> Failure {
+        let hint = if root_path.starts_with("/run/tdcim") {
+            String::new()
+        } else {
+            format!(
+                "; on this machine the shared-memory directory is {root_path}, owned by \
+                 another user: run as that user, or install tdcim (/etc/tdcim/iceoryx2.toml)"
+            )
+        };
         Failure {
             code: EXIT_FAILURE,
-            message: "permission denied: join group tdcim (sudo usermod -aG tdcim $USER, then \
-                      log in again)"
-                .to_string(),
+            message: format!(
+                "permission denied: join group tdcim (sudo usermod -aG tdcim $USER, then log in \
+                 again){hint}"
+            ),
         }
     }
 
