@@ -564,7 +564,11 @@ fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
     let spliced_in = tdcim_tests::wait_until(Duration::from_secs(10), || {
         daemon.stderr().contains("trajectory 12 spliced in")
     });
-    assert!(spliced_in, "the splice never took effect: {}", daemon.stderr());
+    assert!(
+        spliced_in,
+        "the splice never took effect: {}",
+        daemon.stderr()
+    );
     let queued = upload("13", "--queue");
     let message = queued["message"].as_str().unwrap_or_default();
     assert!(
