@@ -1119,7 +1119,22 @@ impl RtLoop {
         let state = frame.state;
         let fault_code = frame.fault_code;
         self.record.measurement_time_ns = measurement_ns;
-        if self.ends.telemetry.push(self.record).is_err() {
+        let mut pushed = self.ends.telemetry.push(self.record);
+        if self.settings.lockstep {
+            // Lockstep is not real time: the loop waits for its slowest consumer instead of
+            // dropping telemetry (a run must be complete to be compared), up to the lockstep
+            // timeout in case the gateway is gone.
+            let give_up_ns = sys::monotonic_ns().saturating_add(self.settings.lockstep_timeout_ns);
+            while let Err(rtrb::PushError::Full(record)) = pushed {
+                if sys::monotonic_ns() > give_up_ns {
+                    pushed = Err(rtrb::PushError::Full(record));
+                    break;
+                }
+                std::thread::yield_now();
+                pushed = self.ends.telemetry.push(record);
+            }
+        }
+        if pushed.is_err() {
             self.totals.telemetry_drops += 1;
             status
                 .rt_drops
