@@ -535,9 +535,17 @@ fn start_of_the_cli_trajectory_away_from_its_start_is_refused() {
         assert!(!response.is_accepted(), "Start {id} accepted 0.05 rad away");
         assert_eq!(response.reject_code, REJECT_INVALID_STATE);
         let message = response.message();
+        // The arm comes to rest about 0.05 rad away (the measured stop is within a few
+        // encoder counts of it): read the distance the message names.
+        let distance_rad: f64 = message
+            .split(" starts ")
+            .nth(1)
+            .and_then(|rest| rest.split(" rad").next())
+            .and_then(|number| number.parse().ok())
+            .unwrap_or(f64::NAN);
         assert!(
             message.contains("joint elbow")
-                && message.contains("0.05")
+                && (distance_rad - 0.05).abs() < 0.002
                 && message.contains("tolerance 0.01 rad"),
             "message names joint, distance and tolerance: {message}"
         );
