@@ -88,6 +88,9 @@ send_expect() {
 
 run_case() {
     local name=$1 t0=$SECONDS
+    if [[ -n ${TDCIM_VM_CASES:-} && ! $name =~ $TDCIM_VM_CASES ]]; then
+        return 0
+    fi
     echo "--- case $name"
     if "case_$name"; then
         n_pass=$((n_pass + 1))
@@ -96,11 +99,22 @@ run_case() {
         n_fail=$((n_fail + 1))
         failed+=("$name")
         echo "FAIL $name"
+        save_artifacts "$name"
     fi
 }
 
+# save_artifacts CASE: copies the case's logs (candump, daemon, plant, telemetry) to
+# $TDCIM_VM_ARTIFACTS/CASE (run-vcan sets it to its results share; --keep keeps it).
+save_artifacts() {
+    [[ -n ${TDCIM_VM_ARTIFACTS:-} && -d $TDCIM_VM_ARTIFACTS ]] || return 0
+    local dest=$TDCIM_VM_ARTIFACTS/$1
+    mkdir -p "$dest" && cp -r "$work"/. "$dest"/ 2>/dev/null
+    echo "    logs: $dest"
+}
+
 start_plant() {
-    candump -L "$iface" >"$log" &
+    # Line-buffered: a check must see every frame candump has received.
+    stdbuf -oL candump -L "$iface" >"$log" &
     dump_pid=$!
     sleep 0.3
     "$plant_sim" serve "$scenario" --can "$iface" --nodes 1,2 --watchdog-ms 2000 \
@@ -226,7 +240,7 @@ fi
 for name in "${cases[@]}"; do
     run_case "$name"
 done
-kill "$plant_pid" 2>/dev/null
+[[ -n ${plant_pid:-} ]] && kill "$plant_pid" 2>/dev/null
 plant_pid=
 for fn in $(declare -F | awk '{print $3}' | grep '^case_extra_'); do
     run_case "${fn#case_}"
@@ -236,6 +250,6 @@ run_case rust_vcan_tests
 echo "vcan suite: $n_pass passed, $n_fail failed${failed:+ (${failed[*]})}"
 if ((n_fail > 0)); then
     echo "--- plant log"
-    cat "$work/plant.log"
+    cat "$work/plant.log" 2>/dev/null
     exit 1
 fi

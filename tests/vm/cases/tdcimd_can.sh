@@ -5,7 +5,7 @@
 # (`tdcim-plant-sim serve --can`) and tdcimd at 50 Hz, and stops them. No timing assertions:
 # the VM's clock is emulated; the checks are frames, bytes, states and counters.
 
-can_rate_hz=50
+can_rate_hz=${TDCIM_VM_CAN_RATE_HZ:-50}
 tdcimd_bin=$(dirname "$plant_sim")/tdcimd
 can_dir=$work/can
 
@@ -26,7 +26,9 @@ can_config() {
         -e 's/^cpu_dma_latency = .*/cpu_dma_latency = false/' \
         "$root/daemon/config/paper-scara-can.toml" >"$can_dir/tdcimd.toml"
     # The scenario at the daemon's period: the drives integrate one scenario period per SYNC.
-    sed -e 's/^period_s = 0.001 .*/period_s = 0.02/' -e 's/^substeps = .*/substeps = 100/' \
+    local period_s
+    period_s=$(awk -v r="$can_rate_hz" 'BEGIN { printf "%.6f", 1 / r }')
+    sed -e "s/^period_s = 0.001 .*/period_s = $period_s/" -e 's/^substeps = .*/substeps = 100/' \
         "$root/scenarios/paper-scara-circle.toml" >"$can_dir/circle-vm.toml"
 }
 
@@ -36,7 +38,7 @@ can_start() {
     can_log=$can_dir/candump.log
     log=$can_log # for the suite's expect_frames / n_lines
     daemon_log=$can_dir/tdcimd.log
-    candump -L "$iface" >"$can_log" &
+    stdbuf -oL candump -L "$iface" >"$can_log" &
     can_dump_pid=$!
     sleep 0.3
     # Not under chrt: with the drives at SCHED_FIFO (70 or 90) the VM hung after the first
@@ -133,9 +135,12 @@ case_extra_tdcimd_circle() {
         $0 == "080#" { if (open) check(); open = 1; delete seen; order = ""; next }
         open { split($0, f, "#"); seen[f[1]] = f[2]; order = order " " f[1] }
         function check(   ok) {
-            ok = (seen["181"] ~ /^3702[0-9A-F]{12}$/) && (seen["182"] ~ /^3702[0-9A-F]{12}$/) &&
+            # (Lengths, not regex intervals: Debian 12 mawk has no {n}.)
+            ok = (seen["181"] ~ /^3702[0-9A-F]*$/) && (length(seen["181"]) == 16) &&
+                 (seen["182"] ~ /^3702[0-9A-F]*$/) && (length(seen["182"]) == 16) &&
                  (length(seen["281"]) == 8) && (length(seen["282"]) == 8) &&
-                 (seen["201"] ~ /^0F00[0-9A-F]{4}$/) && (seen["202"] ~ /^0F00[0-9A-F]{4}$/) &&
+                 (seen["201"] ~ /^0F00[0-9A-F]*$/) && (length(seen["201"]) == 8) &&
+                 (seen["202"] ~ /^0F00[0-9A-F]*$/) && (length(seen["202"]) == 8) &&
                  (index(order, " 201") > index(order, " 181")) && (index(order, " 202") > index(order, " 182"))
             if (seen["201"] ~ /^0F00/) { running++; if (ok) good++ }
         }
@@ -144,11 +149,21 @@ case_extra_tdcimd_circle() {
     # A sample cycle, as candump logged it.
     can_frames | awk '$0=="080#"{n++} n==150' | head -8 | tr '\n' ' ' | sed 's/^/    cycle 150: /'
     echo
-    # Tracking error from the telemetry (no bound on timing, a loose one on the error).
-    awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i ~ /^e_rad_/) c[++n] = i; next }
+    # Tracking error against the same scenario, controller and rate run offline in this VM
+    # (no bound on timing): at 50 Hz TDC's time-delay estimate integrates friction 20 times
+    # slower than at the paper's 1 kHz, so the offline error itself is ~2.5 deg; over CAN the
+    # RPDO adds one period of actuation latency and emulation adds late TPDOs.
+    local offline_deg measured_deg
+    offline_deg=$("$plant_sim" offline "$can_dir/circle-vm.toml" --controller tdc --json |
+        awk -F': ' '/"max_error_deg"/ { v = $2 + 0; if (v > m) m = v } END { printf "%.4f", m }')
+    measured_deg=$(awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i ~ /^e_rad_/) c[++n] = i; next }
         { for (k = 1; k <= n; k++) { v = $(c[k]); if (v < 0) v = -v; if (v > m) m = v } }
-        END { printf "    max |e| = %.2e rad over %d records\n", m, NR - 1; if (m > 0.02) exit 1 }' \
-        "$can_dir/telemetry.csv" || ok=1
+        END { printf "%.4f", m * 180 / 3.141592653589793 }' "$can_dir/telemetry.csv")
+    echo "    max |e| over CAN $measured_deg deg, offline at $can_rate_hz Hz $offline_deg deg"
+    awk -v a="$measured_deg" -v b="$offline_deg" 'BEGIN { exit !(b > 0 && a <= 2.5 * b) }' || {
+        echo "    more than 2.5x the offline error"
+        ok=1
+    }
     return $ok
 }
 
