@@ -184,7 +184,16 @@ vm_boot() {
     rm -f "$dir/rc"
     local t0 t1
     t0=$(date +%s%N)
-    timeout --foreground -k 10 "$VM_TIMEOUT_S" qemu-system-x86_64 -accel tcg,thread=multi \
+    # The emulated clock runs only as fast as qemu gets CPU: on a loaded host the guest's
+    # periodic work (SYNC, TPDOs) falls whole periods behind. qemu gets a larger CPU share
+    # (nice -10, when permitted; never a real-time class, which would starve the host).
+    local nice=()
+    if [[ ${VM_NICE:-1} == 1 ]] && nice -n -10 true 2>/dev/null; then
+        nice=(nice -n -10)
+    fi
+    # (-icount, a guest clock that counts instructions, was tried: single-threaded TCG made
+    # the suite 3x slower and no more robust.)
+    timeout --foreground -k 10 "$VM_TIMEOUT_S" "${nice[@]}" qemu-system-x86_64 -accel tcg,thread=multi \
         -m "$VM_MEM_MB" -smp "$VM_SMP" -display none -monitor none -serial stdio \
         -no-reboot -net none \
         -kernel "$VM_KROOT/boot/vmlinuz-$VM_KVER" -initrd "$initrd" -append "$append" \

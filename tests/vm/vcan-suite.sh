@@ -223,13 +223,10 @@ case_rust_vcan_tests() {
 }
 
 cases=(boot_up sdo_server nmt_and_sync enable_and_watchdog emcy_on_injected_fault noise_ignored)
-# TDCIM_VM_DAEMON_CASES=0 leaves out the tdcimd cases of cases/*.sh, loudly: under TCG on a
-# loaded 2-core host the emulated drives' TPDOs arrive 10-40 ms late, and those cases still
-# fail on spurious TPDO-missing faults (see tests/vm/README.md). .ci/run sets it.
+# TDCIM_VM_DAEMON_CASES=0 leaves out the tdcimd cases of cases/*.sh (to debug the drives
+# alone), loudly. TDCIM_VM_CASES=REGEX runs only the cases whose names match.
 if [[ ${TDCIM_VM_DAEMON_CASES:-1} == 0 ]]; then
-    echo "NOT RUN: the tdcimd CAN cases (tests/vm/cases/*.sh) are left out by TDCIM_VM_DAEMON_CASES=0;"
-    echo "NOT RUN: they do not pass under emulation yet. The daemon's CAN backend is tested over a"
-    echo "NOT RUN: socketpair in every cargo test (daemon/tests/can_socketpair.rs)."
+    echo "NOT RUN: the tdcimd CAN cases (tests/vm/cases/*.sh), left out by TDCIM_VM_DAEMON_CASES=0."
 else
     for extra in "$here"/cases/*.sh; do
         [[ -f $extra ]] || continue

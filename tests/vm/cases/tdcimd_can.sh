@@ -2,21 +2,22 @@
 # tests/vm/cases/tdcimd_can.sh: vcan cases for tdcimd's CAN backend (`[backend] kind = "can"`),
 # sourced by tests/vm/vcan-suite.sh (which provides $iface, $plant_sim, $work, $root,
 # expect_frames, expect_none, n_lines). Each case starts its own candump, emulated drives
-# (`tdcim-plant-sim serve --can`) and tdcimd at 50 Hz, and stops them. No timing assertions:
+# (`tdcim-plant-sim serve --can`) and tdcimd at 25 Hz ($TDCIM_VM_CAN_RATE_HZ), and stops them. No timing assertions:
 # the VM's clock is emulated; the checks are frames, bytes, states and counters.
 
-can_rate_hz=${TDCIM_VM_CAN_RATE_HZ:-50}
+can_rate_hz=${TDCIM_VM_CAN_RATE_HZ:-25}
+can_period_us=$((1000000 / can_rate_hz))
 tdcimd_bin=$(dirname "$plant_sim")/tdcimd
 can_dir=$work/can
 
-# The daemon's CAN config for the VM: paper-scara-can.toml at 50 Hz with generous timeouts
-# (under TCG and host load the VM's wake-up and answer latencies reach several ms: at 100 Hz
-# with an 8 ms window 8 % of the cycles missed a TPDO; a 15 ms window of 20 ms, 3 misses make
-# a fault).
+# The daemon's CAN config for the VM: paper-scara-can.toml at 25 Hz with generous timeouts.
+# Under TCG the drives answer SYNC after 0.6 ms (median) but up to 16 ms on a quiet host and
+# several periods on a loaded one (tests/vm/README.md): the receive window is 75 % of the
+# period, 3 missed cycles in a row make a fault, a sensor frame may be 3 periods old.
 can_config() {
     mkdir -p "$can_dir"
     sed -e "s/^rate_hz = .*/rate_hz = $can_rate_hz/" \
-        -e 's/^sensor_deadline_us = .*/sensor_deadline_us = 15000/' \
+        -e "s/^sensor_deadline_us = .*/sensor_deadline_us = $((can_period_us * 3 / 4))/" \
         -e 's/^miss_limit = .*/miss_limit = 3/' \
         -e "s/^interface = .*/interface = \"$iface\"/" \
         -e 's/^heartbeat_timeout_ms = .*/heartbeat_timeout_ms = 3000/' \
@@ -25,6 +26,9 @@ can_config() {
         -e 's/^lock_memory = .*/lock_memory = false/' \
         -e 's/^cpu_dma_latency = .*/cpu_dma_latency = false/' \
         "$root/daemon/config/paper-scara-can.toml" >"$can_dir/tdcimd.toml"
+    printf '\n[safety]\nsensor_max_age_us = %d\n' $((can_period_us * 3)) >>"$can_dir/tdcimd.toml"
+    # The VM's root is the host's, read-only: the flight recorder writes next to the logs.
+    printf '\n[recorder]\ndir = "%s"\n' "$can_dir/recordings" >>"$can_dir/tdcimd.toml"
     # The scenario at the daemon's period: the drives integrate one scenario period per SYNC.
     local period_s
     period_s=$(awk -v r="$can_rate_hz" 'BEGIN { printf "%.6f", 1 / r }')
@@ -32,8 +36,31 @@ can_config() {
         "$root/scenarios/paper-scara-circle.toml" >"$can_dir/circle-vm.toml"
 }
 
-# can_start [TDCIMD ARGS...]: candump, drives and tdcimd; waits for READY (10 good cycles).
+# can_start [TDCIMD ARGS...]: candump, drives and tdcimd; waits for READY (10 good cycles) and
+# then for 10 more cycles without a fault. Emulation on a loaded host can stall the drives for
+# several periods during bring-up, which is a real fault but not the one a case is about: such
+# a setup is torn down and started again (3 attempts, each one reported).
 can_start() {
+    local attempt
+    for attempt in 1 2 3; do
+        if can_start_once "$@" && can_quiet_after_ready; then
+            return 0
+        fi
+        echo "    setup attempt $attempt failed (before the case's action):"
+        grep -E "CAN fault|-> Fault|error" "$daemon_log" | head -3 | sed 's/^/      /'
+        can_stop
+        mv "$can_dir" "$can_dir.setup-$SECONDS-$attempt"
+    done
+    return 1
+}
+
+# can_quiet_after_ready: no fault in tdcimd's log 10 periods after READY.
+can_quiet_after_ready() {
+    sleep "$(awk -v r="$can_rate_hz" 'BEGIN { printf "%.3f", 10 / r }')"
+    ! grep -qE "CAN fault|-> Fault" "$daemon_log"
+}
+
+can_start_once() {
     can_config
     can_log=$can_dir/candump.log
     log=$can_log # for the suite's expect_frames / n_lines
@@ -77,6 +104,24 @@ can_stop() {
 }
 
 can_frames() { awk '{print $3}' "$can_log"; }
+
+# can_check_recording: the flight recorder file the fault named exists (written by the
+# daemon's non-RT thread within 10 s) and holds cycles before and after the fault.
+can_check_recording() {
+    local path deadline=$((SECONDS + 10)) rows
+    path=$(grep -o "flight recorder: [^ ]*\.csv" "$daemon_log" | head -n1 | cut -d' ' -f3)
+    [[ -n $path ]] || { echo "    no flight recorder path in the log"; return 1; }
+    until [[ -s $path ]]; do
+        if ((SECONDS >= deadline)); then
+            echo "    flight recorder $path not written"
+            return 1
+        fi
+        sleep 0.2
+    done
+    rows=$(($(wc -l <"$path") - 1))
+    echo "    flight recorder: $rows cycles in $(basename "$path")"
+    ((rows >= 20))
+}
 
 # can_wait_log PATTERN [SECONDS]: the daemon log matches PATTERN (grep -E) in time.
 can_wait_log() {
@@ -129,29 +174,18 @@ case_extra_tdcimd_circle() {
     can_wait_log "TrajectoryDone|trajectory done" 60 || ok=1
     can_stop
     grep -qE "CAN fault|-> Fault" "$daemon_log" && { echo "    fault:"; grep -E "CAN fault|-> Fault" "$daemon_log" | head -3; ok=1; }
-    # Per cycle (between SYNCs) while running: TPDO1 (8 B, statusword 0x0237) and TPDO2 (4 B)
-    # of both nodes, then both RPDOs (4 B, controlword 0x000F); TPDOs before RPDOs.
-    can_frames | awk '
-        $0 == "080#" { if (open) check(); open = 1; delete seen; order = ""; next }
-        open { split($0, f, "#"); seen[f[1]] = f[2]; order = order " " f[1] }
-        function check(   ok) {
-            # (Lengths, not regex intervals: Debian 12 mawk has no {n}.)
-            ok = (seen["181"] ~ /^3702[0-9A-F]*$/) && (length(seen["181"]) == 16) &&
-                 (seen["182"] ~ /^3702[0-9A-F]*$/) && (length(seen["182"]) == 16) &&
-                 (length(seen["281"]) == 8) && (length(seen["282"]) == 8) &&
-                 (seen["201"] ~ /^0F00[0-9A-F]*$/) && (length(seen["201"]) == 8) &&
-                 (seen["202"] ~ /^0F00[0-9A-F]*$/) && (length(seen["202"]) == 8) &&
-                 (index(order, " 201") > index(order, " 181")) && (index(order, " 202") > index(order, " 182"))
-            if (seen["201"] ~ /^0F00/) { running++; if (ok) good++ }
-        }
-        END { printf "    %d running cycles, %d with SYNC, TPDO1+TPDO2 of both, then RPDOs, exact formats\n", running, good
-              if (running < 150 || good < 0.9 * running) exit 1 }' || ok=1
+    # Per cycle (between SYNCs) while running: TPDO1 (statusword 0x0237 + position) and TPDO2
+    # (velocity) of both nodes, then both RPDOs (controlword 0x000F + torque); and every
+    # running telemetry record matched, in order, to one cycle's bytes: positions and
+    # velocities decode exactly to its q and qd, the RPDO torques are its tau in per mille.
+    python3 "$here/check-candump.py" "$can_log" "$can_dir/telemetry.csv" --nodes 1,2 \
+        --counts-per-rev 4096 --gear 10 --rated-mnm 3000 --min-cycles $((can_rate_hz * 3)) || ok=1
     # A sample cycle, as candump logged it.
     can_frames | awk '$0=="080#"{n++} n==150' | head -8 | tr '\n' ' ' | sed 's/^/    cycle 150: /'
     echo
     # Tracking error against the same scenario, controller and rate run offline in this VM
-    # (no bound on timing): at 50 Hz TDC's time-delay estimate integrates friction 20 times
-    # slower than at the paper's 1 kHz, so the offline error itself is ~2.5 deg; over CAN the
+    # (no bound on timing): at 25 Hz TDC's time-delay estimate integrates friction 40 times
+    # slower than at the paper's 1 kHz, so the offline error itself is ~4 deg; over CAN the
     # RPDO adds one period of actuation latency and emulation adds late TPDOs.
     local offline_deg measured_deg
     offline_deg=$("$plant_sim" offline "$can_dir/circle-vm.toml" --controller tdc --json |
@@ -174,6 +208,7 @@ case_extra_tdcimd_drive_stops_answering() {
     # Mute node 2 (simulation object 0x2F01 := 1): it neither answers nor sends after the ack.
     cansend "$iface" 602#2F012F0001000000
     can_wait_log "CAN fault: node 2: TPDO missing" 60 || ok=1
+    can_check_recording || ok=1
     sleep 0.5
     # Quick stop to node 1 (controlword 0x0002, torque 0) within 3 cycles of node 2's last TPDO.
     n=$(can_syncs_between '^582#60012F' "$start" '^201#02000000$')
@@ -193,6 +228,7 @@ case_extra_tdcimd_emcy() {
     cansend "$iface" 081#1023030000000000
     can_wait_log "CAN fault: node 1: EMCY error code 0x2310" 60 || ok=1
     can_wait_log "-> Fault" 60 || ok=1
+    can_check_recording || ok=1
     sleep 0.3
     can_frames | grep -qx '202#02000000' || { echo "    node 2 not quick-stopped"; ok=1; }
     grep -E "CAN fault|-> Fault" "$daemon_log" | head -2 | sed 's/^/    /'
@@ -225,6 +261,7 @@ case_extra_tdcimd_bus_off() {
     cansend "$iface" 20000040#0000000000000000
     can_wait_log "CAN fault: CAN bus-off" 60 || ok=1
     can_wait_log "-> Fault" 60 || ok=1
+    can_check_recording || ok=1
     grep -E "CAN fault|-> Fault" "$daemon_log" | head -2 | sed 's/^/    /'
     can_stop
     return $ok
