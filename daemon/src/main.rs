@@ -82,13 +82,20 @@ fn parse_kind(text: &str) -> Result<ControllerKind, String> {
 
 fn main() {
     let cli = Cli::parse();
-    tracing_subscriber::fmt()
+    // Colours only on a terminal: a log file or the journal gets plain text. Under systemd
+    // (JOURNAL_STREAM set) the journal stamps each line, so the subscriber does not.
+    let builder = tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .init();
+        );
+    if std::env::var_os("JOURNAL_STREAM").is_some() {
+        builder.without_time().init();
+    } else {
+        builder.init();
+    }
     // Before any other iceoryx2 call: join the tdcim domain (root path, prefix).
     if let Err(error) = tdcim_shm_types::setup_domain() {
         eprintln!("tdcimd: error: {error}");

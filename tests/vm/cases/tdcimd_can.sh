@@ -47,7 +47,7 @@ can_start() {
             return 0
         fi
         echo "    setup attempt $attempt failed (before the case's action):"
-        grep -E "CAN fault|-> Fault|error" "$daemon_log" | head -3 | sed 's/^/      /'
+        grep -E "CAN fault|-> Fault|ERROR|not READY" "$daemon_log" | head -3 | sed "s/^/      /"
         can_stop
         mv "$can_dir" "$can_dir.setup-$SECONDS-$attempt"
     done
@@ -105,6 +105,13 @@ can_stop() {
 
 can_frames() { awk '{print $3}' "$can_log"; }
 
+# can_has REGEX [START]: a frame after line START (default 0) matches REGEX (grep -E). Not
+# `grep -q` in a pipe: it exits at the first match and, under pipefail, the writer's SIGPIPE
+# turns a found frame into a failure.
+can_has() {
+    can_frames | tail -n +"$((${2:-0} + 1))" | grep -E -- "$1" >/dev/null
+}
+
 # can_check_recording: the flight recorder file the fault named exists (written by the
 # daemon's non-RT thread within 10 s) and holds cycles before and after the fault.
 can_check_recording() {
@@ -153,14 +160,14 @@ case_extra_tdcimd_power_on() {
     expect_frames 0 000#8001 000#8002 601#4000100000000000 602#4000100000000000 \
         601#2F6060000A000000 000#0101 000#0102 || ok=1
     # Operation enabled in both drives' TPDO1 (statusword 0x0237, then position and torque).
-    can_frames | grep -qE '^181#3702[0-9A-F]{12}$' || { echo "    no OE TPDO1 from node 1"; ok=1; }
-    can_frames | grep -qE '^182#3702[0-9A-F]{12}$' || { echo "    no OE TPDO1 from node 2"; ok=1; }
+    can_has '^181#3702[0-9A-F]{12}$' || { echo "    no OE TPDO1 from node 1"; ok=1; }
+    can_has '^182#3702[0-9A-F]{12}$' || { echo "    no OE TPDO1 from node 2"; ok=1; }
     local start
     start=$(n_lines_can)
     can_stop
     # Disable on exit: disable voltage (controlword 0) to both, then NMT pre-operational.
-    can_frames | tail -n +"$((start + 1))" | grep -qx '201#00000000' || { echo "    no disable RPDO"; ok=1; }
-    can_frames | tail -n +"$((start + 1))" | grep -qx '000#8002' || { echo "    no NMT pre-op on exit"; ok=1; }
+    can_has '^201#00000000$' "$start" || { echo "    no disable RPDO"; ok=1; }
+    can_has '^000#8002$' "$start" || { echo "    no NMT pre-op on exit"; ok=1; }
     grep -E "CAN counters|ready" "$daemon_log" | sed 's/^/    /' | tail -2
     return $ok
 }
@@ -215,7 +222,7 @@ case_extra_tdcimd_drive_stops_answering() {
     echo "    SYNCs from the mute to node 1's quick stop: $n"
     ((n >= 0 && n <= 4)) || ok=1
     # Node 1 reports Quick stop active (0x0217), then Switch on disabled (0x0250) per 0x605A.
-    can_frames | tail -n +"$((start + 1))" | grep -qE '^181#(1702|5002)' || { echo "    node 1 not quick-stopped"; ok=1; }
+    can_has '^181#(1702|5002)' "$start" || { echo "    node 1 not quick-stopped"; ok=1; }
     grep -E "CAN fault|-> Fault" "$daemon_log" | head -2 | sed 's/^/    /'
     can_stop
     return $ok
@@ -230,7 +237,7 @@ case_extra_tdcimd_emcy() {
     can_wait_log "-> Fault" 60 || ok=1
     can_check_recording || ok=1
     sleep 0.3
-    can_frames | grep -qx '202#02000000' || { echo "    node 2 not quick-stopped"; ok=1; }
+    can_has '^202#02000000$' || { echo "    node 2 not quick-stopped"; ok=1; }
     grep -E "CAN fault|-> Fault" "$daemon_log" | head -2 | sed 's/^/    /'
     can_stop
     return $ok
@@ -241,7 +248,10 @@ case_extra_tdcimd_noise() {
     local ok=0
     # 2000 frames on ids nobody uses while the loop runs (1 ms apart: the socket drains
     # them every cycle; a flood past its receive buffer would be dropped by the kernel).
-    cangen "$iface" -I 123 -L 8 -D r -g 1 -n 1000 && cangen "$iface" -I 7E5 -L 8 -D r -g 1 -n 1000 || ok=1
+    # cangen at nice 19: it stands for another node on the bus, not for a process competing
+    # for the (emulated, slow) CPU with the drives and the daemon.
+    nice -n 19 cangen "$iface" -I 123 -L 8 -D r -g 1 -n 1000 &&
+        nice -n 19 cangen "$iface" -I 7E5 -L 8 -D r -g 1 -n 1000 || ok=1
     sleep 1
     kill -0 "$can_daemon_pid" || ok=1
     can_stop
