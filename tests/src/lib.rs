@@ -1,13 +1,16 @@
 //! Support harness for the process-level integration tests: locates (and builds, once per
 //! test binary) the real `tdcimd`, `tdcim-plant-sim` and `tdcim-client` binaries, gives each
 //! test a temporary directory and a private iceoryx2 instance name, and wraps children in guards
-//! that kill them on drop, with bounded waits so that no test hangs.
+//! that kill them on drop, with bounded waits so that no test hangs. For the real-time tests it
+//! starts a child under `SCHED_FIFO` when the machine permits it ([`ChildGuard::spawn_fifo`])
+//! and reads back how the kernel schedules each thread of a process ([`thread_scheduling`]).
 //!
 //! Binaries: `env!("CARGO_BIN_EXE_…")` only exists for a crate's own binaries, so the harness
 //! runs `cargo build -p tdcimd -p tdcim-plant-sim -p tdcim-client` (same profile as the test)
 //! the first time a test asks for a binary, then uses `<target dir>/<profile>/`. The target directory is
 //! `CARGO_TARGET_DIR` if set, else derived from the test executable's own path
-//! (`target/<profile>/deps/<test>`). Set `TDCIM_TESTS_NO_BUILD=1` to skip the build step.
+//! (`target/<profile>/deps/<test>`); the build is told to write there (`--target-dir`). Set
+//! `TDCIM_TESTS_NO_BUILD=1` to skip the build step.
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -67,6 +70,12 @@ pub fn bin_dir() -> PathBuf {
             if dir.file_name().is_some_and(|name| name == "release") {
                 command.arg("--release");
             }
+            // Build where the binaries are read from: a test executable built with another
+            // target directory (a shared `CARGO_TARGET_DIR`, or a second clone using this
+            // one's) would otherwise build into one place and run stale binaries from another.
+            if let Some(target_dir) = dir.parent() {
+                command.arg("--target-dir").arg(target_dir);
+            }
             let status = command
                 .status()
                 .map_err(|error| format!("cannot run cargo build: {error}"))?;
@@ -120,6 +129,90 @@ pub fn instance(test: &str) -> String {
     format!("t{}-{test}", std::process::id())
 }
 
+/// Whether this machine lets a program run under `SCHED_FIFO` at `priority` (root,
+/// `CAP_SYS_NICE` or `RLIMIT_RTPRIO >= priority`), probed by running `chrt -f <priority> true`;
+/// `Err` says why not.
+pub fn fifo_permitted(priority: u8) -> Result<(), String> {
+    let output = Command::new("chrt")
+        .args(["-f", &priority.to_string(), "true"])
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|error| format!("cannot run chrt: {error}"))?;
+    if output.status.success() {
+        Ok(())
+    } else {
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        Err(format!("chrt -f {priority} refused: {}", stderr.trim()))
+    }
+}
+
+/// A thread's scheduling policy and real-time priority, as `/proc/<pid>/task/<tid>/stat`
+/// reports them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Scheduling {
+    /// `SCHED_OTHER` 0, `SCHED_FIFO` 1, `SCHED_RR` 2, `SCHED_BATCH` 3, `SCHED_IDLE` 5, ...
+    pub policy: u32,
+    /// 1..=99 under `SCHED_FIFO` / `SCHED_RR`, else 0.
+    pub rt_priority: u32,
+}
+
+impl Scheduling {
+    /// `SCHED_FIFO`.
+    pub const FIFO: u32 = 1;
+
+    /// The `SCHED_FIFO` priority, if that is the policy.
+    pub fn fifo_priority(&self) -> Option<u32> {
+        (self.policy == Self::FIFO).then_some(self.rt_priority)
+    }
+}
+
+impl std::fmt::Display for Scheduling {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.policy {
+            0 => write!(f, "SCHED_OTHER"),
+            1 => write!(f, "SCHED_FIFO {}", self.rt_priority),
+            2 => write!(f, "SCHED_RR {}", self.rt_priority),
+            3 => write!(f, "SCHED_BATCH"),
+            5 => write!(f, "SCHED_IDLE"),
+            6 => write!(f, "SCHED_DEADLINE"),
+            other => write!(f, "policy {other}"),
+        }
+    }
+}
+
+/// Parses a `stat` line: the fields after the `(comm)` (which may hold spaces and
+/// parentheses) start at field 3; `rt_priority` is field 40, `policy` field 41.
+fn parse_scheduling(stat: &str) -> Option<Scheduling> {
+    let after_comm = &stat[stat.rfind(')')? + 1..];
+    let fields: Vec<&str> = after_comm.split_whitespace().collect();
+    Some(Scheduling {
+        rt_priority: fields.get(40 - 3)?.parse().ok()?,
+        policy: fields.get(41 - 3)?.parse().ok()?,
+    })
+}
+
+/// The threads of process `pid`: name (`comm`) and scheduling, in `/proc` order (the main
+/// thread first). Empty if the process is gone.
+pub fn thread_scheduling(pid: Pid) -> Vec<(String, Scheduling)> {
+    let task_dir = PathBuf::from(format!("/proc/{pid}/task"));
+    let Ok(entries) = std::fs::read_dir(&task_dir) else {
+        return Vec::new();
+    };
+    let mut tids: Vec<u32> = entries
+        .flatten()
+        .filter_map(|entry| entry.file_name().to_str()?.parse().ok())
+        .collect();
+    tids.sort_unstable();
+    tids.into_iter()
+        .filter_map(|tid| {
+            let dir = task_dir.join(tid.to_string());
+            let comm = std::fs::read_to_string(dir.join("comm")).ok()?;
+            let stat = std::fs::read_to_string(dir.join("stat")).ok()?;
+            Some((comm.trim_end().to_string(), parse_scheduling(&stat)?))
+        })
+        .collect()
+}
+
 /// A child process killed (SIGKILL) and reaped on drop unless it was waited for.
 pub struct ChildGuard {
     name: String,
@@ -147,6 +240,29 @@ impl ChildGuard {
             name: name.to_string(),
             child: Some(child),
             stderr_path,
+        }
+    }
+
+    /// Starts `program args…` like [`ChildGuard::spawn`], under `SCHED_FIFO` at `priority`
+    /// (through `chrt -f`, which execs it: same pid) when [`fifo_permitted`]; otherwise
+    /// plainly, and the `Err` says why.
+    pub fn spawn_fifo(
+        name: &str,
+        program: &Path,
+        args: &[&str],
+        dir: &Path,
+        priority: u8,
+    ) -> (ChildGuard, Result<(), String>) {
+        match fifo_permitted(priority) {
+            Ok(()) => {
+                let priority = priority.to_string();
+                let program = program.display().to_string();
+                let mut chrt_args = vec!["-f", priority.as_str(), program.as_str()];
+                chrt_args.extend_from_slice(args);
+                let guard = ChildGuard::spawn(name, Path::new("chrt"), &chrt_args, dir);
+                (guard, Ok(()))
+            }
+            Err(why) => (ChildGuard::spawn(name, program, args, dir), Err(why)),
         }
     }
 
@@ -226,6 +342,45 @@ pub fn count_lines(path: &Path) -> usize {
     std::fs::read(path)
         .map(|bytes| bytes.iter().filter(|byte| **byte == b'\n').count())
         .unwrap_or(0)
+}
+
+/// Counts the complete lines of a growing file, reading only what was appended since the
+/// last call (polling a multi-megabyte telemetry CSV every 10 ms by reading it whole would
+/// load the machine the real-time test runs on).
+pub struct LineCounter {
+    path: PathBuf,
+    offset: u64,
+    lines: usize,
+    buffer: Vec<u8>,
+}
+
+impl LineCounter {
+    /// A counter for `path` (which need not exist yet).
+    pub fn new(path: &Path) -> LineCounter {
+        LineCounter {
+            path: path.to_path_buf(),
+            offset: 0,
+            lines: 0,
+            buffer: Vec::new(),
+        }
+    }
+
+    /// The number of complete lines so far (0 while the file is missing).
+    pub fn count(&mut self) -> usize {
+        use std::io::{Read, Seek, SeekFrom};
+        let Ok(mut file) = File::open(&self.path) else {
+            return self.lines;
+        };
+        if file.seek(SeekFrom::Start(self.offset)).is_err() {
+            return self.lines;
+        }
+        self.buffer.clear();
+        // On an error the bytes read so far are in the buffer: count them, go on from there.
+        let _ = file.read_to_end(&mut self.buffer);
+        self.offset += self.buffer.len() as u64;
+        self.lines += self.buffer.iter().filter(|byte| **byte == b'\n').count();
+        self.lines
+    }
 }
 
 /// A CSV file with a header, as columns of text.
