@@ -346,8 +346,10 @@ pub fn run(args: &DemoArgs, json: bool, timeout: Duration) -> anyhow::Result<()>
             daemon_bin.display(),
             if args.lockstep {
                 ", lockstep"
+            } else if plant_rt {
+                ", real time, plant at SCHED_FIFO 70 below the daemon's 80"
             } else {
-                ", real time, best effort"
+                ", real time, plant at normal priority (chrt not permitted)"
             }
         );
     }

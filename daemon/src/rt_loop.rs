@@ -142,6 +142,9 @@ pub struct RtLoop {
     pending_request: Option<Request>,
     /// Cycles the pending ResetFault has waited for a valid fresh frame.
     reset_wait_cycles: u32,
+    /// The `--start` (autostart) request waits in Init for the first sensor frame: the
+    /// plant may publish its first frame a few cycles after the loop starts.
+    autostart_waiting: bool,
     sensor: SensorFrame,
     scratch: SensorFrame,
     command: CommandFrame,
@@ -237,6 +240,7 @@ impl RtLoop {
                 None
             },
             reset_wait_cycles: 0,
+            autostart_waiting: autostart,
             sensor: SensorFrame::zeroed(),
             scratch: SensorFrame::zeroed(),
             command: CommandFrame::new(n_joints),
@@ -877,8 +881,16 @@ impl RtLoop {
                     waited_cycles,
                 });
             }
+        } else if request == Some(Request::Start)
+            && self.autostart_waiting
+            && self.supervisor.state() == State::Init
+        {
+            self.pending_request = request.take();
         } else if request.is_some() {
             self.reset_wait_cycles = 0;
+        }
+        if self.supervisor.state() != State::Init {
+            self.autostart_waiting = false;
         }
         // A stop is done when its plan has ended and the measured joints are at rest.
         let stop_progress = match (self.supervisor.state(), self.supervisor.fault_torque()) {

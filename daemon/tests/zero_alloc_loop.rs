@@ -3,6 +3,8 @@
 //! plant stub answering every command from a second thread. Only the loop's thread is counted.
 //! A second test runs the uploaded-trajectory path the same way: a spline reference, a splice
 //! taking over, the jerk-limited stop, then a setpoint stream that starves into a stop.
+//! A third runs the loop in real time against a plant whose first frame comes late: the
+//! `--start` request waits in Init for it instead of being dropped.
 
 #![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
 
@@ -73,6 +75,16 @@ const PERIOD_NS: u64 = 1_000_000;
 
 /// A lockstep plant in a thread: answers each command with the next frame.
 fn plant_stub(instance: String, stop: Arc<AtomicBool>, ready: Arc<AtomicBool>) {
+    plant_stub_silent_at_first(instance, stop, ready, Duration::ZERO);
+}
+
+/// [`plant_stub`] that publishes nothing for `silent_for` after its services exist.
+fn plant_stub_silent_at_first(
+    instance: String,
+    stop: Arc<AtomicBool>,
+    ready: Arc<AtomicBool>,
+    silent_for: Duration,
+) {
     set_log_level(LogLevel::Error);
     let node = NodeBuilder::new()
         .name(&"plant-stub".try_into().unwrap())
@@ -106,6 +118,8 @@ fn plant_stub(instance: String, stop: Arc<AtomicBool>, ready: Arc<AtomicBool>) {
     let publisher = sensor.publisher_builder().create().unwrap();
     let subscriber = command.subscriber_builder().create().unwrap();
     ready.store(true, Ordering::Release);
+    std::thread::sleep(silent_for);
+    while subscriber.receive().unwrap().is_some() {}
     let mut frame = SensorFrame::new(N_JOINTS as u16);
     frame.seq = 1;
     let mut last_publish = Instant::now();
@@ -439,5 +453,90 @@ fn spline_splice_stop_and_stream_without_allocation_or_page_fault() {
         minor_after - minor_before,
         0,
         "minor page faults inside the loop"
+    );
+}
+
+#[test]
+fn autostart_waits_in_init_for_a_late_first_frame() {
+    set_log_level(LogLevel::Error);
+    let instance = format!("autostart-{}", std::process::id());
+    let stop = Arc::new(AtomicBool::new(false));
+    let ready = Arc::new(AtomicBool::new(false));
+    let plant = {
+        let (instance, stop, ready) = (instance.clone(), Arc::clone(&stop), Arc::clone(&ready));
+        std::thread::spawn(move || {
+            plant_stub_silent_at_first(instance, stop, ready, Duration::from_millis(50))
+        })
+    };
+    while !ready.load(Ordering::Acquire) {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let cancel = AtomicBool::new(false);
+    let ports = PlantPorts::open(
+        &instance,
+        "autostart-rt",
+        Some(Duration::from_secs(10)),
+        &cancel,
+    )
+    .expect("open the stub's services");
+    let (rt_ends, _gateway_ends, _events, active) = ring::build(16_384);
+    let status = Arc::new(SharedStatus::new());
+    let spec = TrajectorySpec::Sine {
+        offset_rad: vec![0.0, 0.0],
+        amplitude_rad: vec![0.1, 0.05],
+        frequency_hz: vec![0.2, 0.3],
+        duration_s: 100.0,
+    };
+    let initial = Box::new(ReferenceSlot {
+        trajectory_id: 1,
+        n_points: 0,
+        reference: Reference::Scenario(Trajectory::new(&spec, N_JOINTS).unwrap()),
+        handover: Handover::Start,
+    });
+    let config = ControllerConfig::new(ControllerKind::Tdc, &[0.03, 0.006]);
+    // Real time: the loop does not wait for frames, so the first cycles see none.
+    let settings = LoopSettings {
+        period_ns: PERIOD_NS,
+        lockstep: false,
+        sensor_deadline_ns: 500_000,
+        lockstep_timeout_ns: 1_000_000_000,
+        sensor_timeout_cycles: 1_000,
+        n_joints: N_JOINTS,
+        stop_time_s: 0.5,
+    };
+    let mut rt_loop = RtLoop::new(
+        settings,
+        config,
+        ports,
+        rt_ends,
+        Arc::clone(&status),
+        active,
+        Some(initial),
+        true,
+    )
+    .unwrap();
+    // The stub's frames carry no wall-clock stamp and repeat while unanswered: the sensor
+    // timeout alone is armed (1000 cycles, well past the 50 ms of silence).
+    rt_loop.set_safety(tdcimd::monitors::SafetyLimits::minimal(N_JOINTS, 1_000));
+    rt_loop.run_cycles(10);
+    // Init means no frame has arrived: the first one moves the supervisor to Ready.
+    let state_while_silent = rt_loop.state();
+    // Until the stub speaks (50 ms) and a little after; the stub answers within the cycle.
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while rt_loop.state() != State::Running && Instant::now() < deadline {
+        rt_loop.run_cycles(10);
+    }
+    stop.store(true, Ordering::Relaxed);
+    plant.join().unwrap();
+    println!(
+        "state after 10 silent cycles: {state_while_silent:?}; then {:?} after {} cycles",
+        rt_loop.state(),
+        rt_loop.totals().cycles
+    );
+    assert_eq!(state_while_silent, State::Init);
+    assert_eq!(
+        rt_loop.state(),
+        State::Running,
+        "the autostart request was lost"
     );
 }
