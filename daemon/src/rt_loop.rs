@@ -142,7 +142,7 @@ pub struct RtLoop {
     pending_request: Option<Request>,
     /// Cycles the pending ResetFault has waited for a valid fresh frame.
     reset_wait_cycles: u32,
-    /// The `--start` (autostart) request waits in Init for the first sensor frame: the
+    /// The `--start` (autostart) request waits in Init for the first valid sensor frame: the
     /// plant may publish its first frame a few cycles after the loop starts.
     autostart_waiting: bool,
     sensor: SensorFrame,
@@ -884,7 +884,10 @@ impl RtLoop {
         } else if request == Some(Request::Start)
             && self.autostart_waiting
             && self.supervisor.state() == State::Init
+            && !(fresh && header_ok && finite)
         {
+            // No first frame yet: the supervisor stays in Init this cycle. With the first
+            // frame the request goes through (Init -> Ready -> Running in that same cycle).
             self.pending_request = request.take();
         } else if request.is_some() {
             self.reset_wait_cycles = 0;
