@@ -42,6 +42,14 @@ if [ "$mode" = chroot ]; then
     mount -t tmpfs -o mode=755 tmpfs /host/run
     mkdir -p /host/tmp/vm-out
     mount -t 9p -o "$ninep" out /host/tmp/vm-out || fail "mount results share"
+    # A checkout under one of the fresh tmpfs mounts (a CI clone in /tmp) comes from its own
+    # share; anywhere else the host root already shows it.
+    case "@REPO@" in
+    /tmp/* | /run/* | /dev/shm/*)
+        mkdir -p "/host@REPO@"
+        mount -t 9p -o "$ninep,ro" repo "/host@REPO@" || fail "mount the checkout"
+        ;;
+    esac
     chroot /host /bin/bash /tmp/vm-out/cmd.sh </dev/null >/dev/console 2>&1
     sync
     umount /host/tmp/vm-out

@@ -136,7 +136,7 @@ vm_build_initramfs() {
         fi
         basename "$m" >>"$dir/modules.order"
     done
-    sed "s/@MODE@/$mode/" "$VM_LIB_DIR/init.sh" >"$dir/init"
+    sed -e "s/@MODE@/$mode/" -e "s|@REPO@|$VM_REPO_DIR|" "$VM_LIB_DIR/init.sh" >"$dir/init"
     chmod +x "$dir/init"
     (cd "$dir" && find . | cpio -o -H newc --quiet | gzip -1) >"$out"
     rm -rf "$dir"
@@ -201,6 +201,8 @@ vm_boot() {
         -device virtio-9p-pci,fsdev=h,mount_tag=hostroot \
         -fsdev "local,id=o,path=$dir,security_model=none" \
         -device virtio-9p-pci,fsdev=o,mount_tag=out \
+        -fsdev "local,id=r,path=$VM_REPO_DIR,security_model=none,readonly=on,multidevs=remap" \
+        -device virtio-9p-pci,fsdev=r,mount_tag=repo \
         </dev/null 2>&1 | sed -u 's/\r$//' | tee "$dir/console.log"
     rc=${PIPESTATUS[0]}
     t1=$(date +%s%N)
@@ -272,3 +274,9 @@ EOF
 }
 
 VM_LIB_DIR=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+# The checkout, shared on its own too: in chroot mode the guest mounts fresh tmpfs on /tmp,
+# /run and /dev/shm, which would hide a checkout under them (a CI clone in /tmp).
+VM_REPO_DIR=$(cd "$VM_LIB_DIR/../.." && pwd)
+case $VM_REPO_DIR in
+*[[:space:]\|\&,]*) vm_die "the checkout's path must not contain spaces, '|', '&' or ',': $VM_REPO_DIR" ;;
+esac
