@@ -73,13 +73,47 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 const N_JOINTS: usize = 2;
 const PERIOD_NS: u64 = 1_000_000;
 
-/// A lockstep plant in a thread: answers each command with the next frame.
-fn plant_stub(instance: String, stop: Arc<AtomicBool>, ready: Arc<AtomicBool>) {
-    plant_stub_silent_at_first(instance, stop, ready, Duration::ZERO);
+/// The loop's ports to a plant stub in a thread, its stop flag and its handle. The stub
+/// publishes nothing for `silent_for` after its services exist, then runs [`plant_stub`].
+fn stub_and_ports(
+    instance: &str,
+    node_name: &str,
+    silent_for: Duration,
+) -> (PlantPorts, Arc<AtomicBool>, std::thread::JoinHandle<()>) {
+    let stop = Arc::new(AtomicBool::new(false));
+    let ready = Arc::new(AtomicBool::new(false));
+    let plant = {
+        let (instance, stop, ready) = (instance.to_string(), Arc::clone(&stop), Arc::clone(&ready));
+        std::thread::spawn(move || plant_stub(instance, stop, ready, silent_for))
+    };
+    while !ready.load(Ordering::Acquire) {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let cancel = AtomicBool::new(false);
+    let ports = PlantPorts::open(instance, node_name, Some(Duration::from_secs(10)), &cancel)
+        .expect("open the stub's services");
+    (ports, stop, plant)
 }
 
-/// [`plant_stub`] that publishes nothing for `silent_for` after its services exist.
-fn plant_stub_silent_at_first(
+/// A 100 s slow sine on both joints, ready to start.
+fn sine_slot() -> Box<ReferenceSlot> {
+    let spec = TrajectorySpec::Sine {
+        offset_rad: vec![0.0, 0.0],
+        amplitude_rad: vec![0.1, 0.05],
+        frequency_hz: vec![0.2, 0.3],
+        duration_s: 100.0,
+    };
+    Box::new(ReferenceSlot {
+        trajectory_id: 1,
+        n_points: 0,
+        reference: Reference::Scenario(Trajectory::new(&spec, N_JOINTS).unwrap()),
+        handover: Handover::Start,
+    })
+}
+
+/// A lockstep plant in a thread: answers each command with the next frame, after publishing
+/// nothing for `silent_for`.
+fn plant_stub(
     instance: String,
     stop: Arc<AtomicBool>,
     ready: Arc<AtomicBool>,
@@ -175,38 +209,10 @@ fn all_monitors_armed() -> tdcimd::monitors::SafetyLimits {
 fn ten_thousand_cycles_without_allocation_or_page_fault() {
     set_log_level(LogLevel::Error);
     let instance = format!("zeroalloc-{}", std::process::id());
-    let stop = Arc::new(AtomicBool::new(false));
-    let ready = Arc::new(AtomicBool::new(false));
-    let plant = {
-        let (instance, stop, ready) = (instance.clone(), Arc::clone(&stop), Arc::clone(&ready));
-        std::thread::spawn(move || plant_stub(instance, stop, ready))
-    };
-    while !ready.load(Ordering::Acquire) {
-        std::thread::sleep(Duration::from_millis(1));
-    }
-
-    let cancel = AtomicBool::new(false);
-    let ports = PlantPorts::open(
-        &instance,
-        "zeroalloc-rt",
-        Some(Duration::from_secs(10)),
-        &cancel,
-    )
-    .expect("open the stub's services");
+    let (ports, stop, plant) = stub_and_ports(&instance, "zeroalloc-rt", Duration::ZERO);
     let (rt_ends, _gateway_ends, _events, active) = ring::build(16_384);
     let status = Arc::new(SharedStatus::new());
-    let spec = TrajectorySpec::Sine {
-        offset_rad: vec![0.0, 0.0],
-        amplitude_rad: vec![0.1, 0.05],
-        frequency_hz: vec![0.2, 0.3],
-        duration_s: 100.0,
-    };
-    let initial = Box::new(ReferenceSlot {
-        trajectory_id: 1,
-        n_points: 0,
-        reference: Reference::Scenario(Trajectory::new(&spec, N_JOINTS).unwrap()),
-        handover: Handover::Start,
-    });
+    let initial = sine_slot();
     let mut config = ControllerConfig::new(ControllerKind::Tdcim, &[0.03, 0.006]);
     config.tde_cutoff_hz = Some(200.0);
     let settings = LoopSettings {
@@ -281,23 +287,7 @@ fn sine_knots(duration_s: f64, rate_hz: f64, phase: f64) -> Vec<Knot> {
 fn spline_splice_stop_and_stream_without_allocation_or_page_fault() {
     set_log_level(LogLevel::Error);
     let instance = format!("zeroalloc-spline-{}", std::process::id());
-    let stop = Arc::new(AtomicBool::new(false));
-    let ready = Arc::new(AtomicBool::new(false));
-    let plant = {
-        let (instance, stop, ready) = (instance.clone(), Arc::clone(&stop), Arc::clone(&ready));
-        std::thread::spawn(move || plant_stub(instance, stop, ready))
-    };
-    while !ready.load(Ordering::Acquire) {
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    let cancel = AtomicBool::new(false);
-    let ports = PlantPorts::open(
-        &instance,
-        "zeroalloc-spline-rt",
-        Some(Duration::from_secs(10)),
-        &cancel,
-    )
-    .expect("open the stub's services");
+    let (ports, stop, plant) = stub_and_ports(&instance, "zeroalloc-spline-rt", Duration::ZERO);
     let (rt_ends, mut gateway_ends, mut events, active) = ring::build(16_384);
     let status = Arc::new(SharedStatus::new());
 
@@ -460,39 +450,10 @@ fn spline_splice_stop_and_stream_without_allocation_or_page_fault() {
 fn autostart_waits_in_init_for_a_late_first_frame() {
     set_log_level(LogLevel::Error);
     let instance = format!("autostart-{}", std::process::id());
-    let stop = Arc::new(AtomicBool::new(false));
-    let ready = Arc::new(AtomicBool::new(false));
-    let plant = {
-        let (instance, stop, ready) = (instance.clone(), Arc::clone(&stop), Arc::clone(&ready));
-        std::thread::spawn(move || {
-            plant_stub_silent_at_first(instance, stop, ready, Duration::from_millis(50))
-        })
-    };
-    while !ready.load(Ordering::Acquire) {
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    let cancel = AtomicBool::new(false);
-    let ports = PlantPorts::open(
-        &instance,
-        "autostart-rt",
-        Some(Duration::from_secs(10)),
-        &cancel,
-    )
-    .expect("open the stub's services");
+    let (ports, stop, plant) = stub_and_ports(&instance, "autostart-rt", Duration::from_millis(50));
     let (rt_ends, _gateway_ends, _events, active) = ring::build(16_384);
     let status = Arc::new(SharedStatus::new());
-    let spec = TrajectorySpec::Sine {
-        offset_rad: vec![0.0, 0.0],
-        amplitude_rad: vec![0.1, 0.05],
-        frequency_hz: vec![0.2, 0.3],
-        duration_s: 100.0,
-    };
-    let initial = Box::new(ReferenceSlot {
-        trajectory_id: 1,
-        n_points: 0,
-        reference: Reference::Scenario(Trajectory::new(&spec, N_JOINTS).unwrap()),
-        handover: Handover::Start,
-    });
+    let initial = sine_slot();
     let config = ControllerConfig::new(ControllerKind::Tdc, &[0.03, 0.006]);
     // Real time: the loop does not wait for frames, so the first cycles see none.
     let settings = LoopSettings {
