@@ -74,17 +74,17 @@ const N_JOINTS: usize = 2;
 const PERIOD_NS: u64 = 1_000_000;
 
 /// The loop's ports to a plant stub in a thread, its stop flag and its handle. The stub
-/// publishes nothing for `silent_for` after its services exist, then runs [`plant_stub`].
+/// publishes nothing until `speak` is set after its services exist, then runs [`plant_stub`].
 fn stub_and_ports(
     instance: &str,
     node_name: &str,
-    silent_for: Duration,
+    speak: Arc<AtomicBool>,
 ) -> (PlantPorts, Arc<AtomicBool>, std::thread::JoinHandle<()>) {
     let stop = Arc::new(AtomicBool::new(false));
     let ready = Arc::new(AtomicBool::new(false));
     let plant = {
         let (instance, stop, ready) = (instance.to_string(), Arc::clone(&stop), Arc::clone(&ready));
-        std::thread::spawn(move || plant_stub(instance, stop, ready, silent_for))
+        std::thread::spawn(move || plant_stub(instance, stop, ready, speak))
     };
     while !ready.load(Ordering::Acquire) {
         std::thread::sleep(Duration::from_millis(1));
@@ -111,13 +111,13 @@ fn sine_slot() -> Box<ReferenceSlot> {
     })
 }
 
-/// A lockstep plant in a thread: answers each command with the next frame, after publishing
-/// nothing for `silent_for`.
+/// A lockstep plant in a thread: publishes nothing until the test sets `speak` (an event the
+/// test controls, not a duration), then answers each command with the next frame.
 fn plant_stub(
     instance: String,
     stop: Arc<AtomicBool>,
     ready: Arc<AtomicBool>,
-    silent_for: Duration,
+    speak: Arc<AtomicBool>,
 ) {
     set_log_level(LogLevel::Error);
     let node = NodeBuilder::new()
@@ -152,7 +152,12 @@ fn plant_stub(
     let publisher = sensor.publisher_builder().create().unwrap();
     let subscriber = command.subscriber_builder().create().unwrap();
     ready.store(true, Ordering::Release);
-    std::thread::sleep(silent_for);
+    while !speak.load(Ordering::Acquire) {
+        if stop.load(Ordering::Relaxed) {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
     while subscriber.receive().unwrap().is_some() {}
     let mut frame = SensorFrame::new(N_JOINTS as u16);
     frame.seq = 1;
@@ -209,7 +214,7 @@ fn all_monitors_armed() -> tdcimd::monitors::SafetyLimits {
 fn ten_thousand_cycles_without_allocation_or_page_fault() {
     set_log_level(LogLevel::Error);
     let instance = format!("zeroalloc-{}", std::process::id());
-    let (ports, stop, plant) = stub_and_ports(&instance, "zeroalloc-rt", Duration::ZERO);
+    let (ports, stop, plant) = stub_and_ports(&instance, "zeroalloc-rt", Arc::new(AtomicBool::new(true)));
     let (rt_ends, _gateway_ends, _events, active) = ring::build(16_384);
     let status = Arc::new(SharedStatus::new());
     let initial = sine_slot();
@@ -287,7 +292,11 @@ fn sine_knots(duration_s: f64, rate_hz: f64, phase: f64) -> Vec<Knot> {
 fn spline_splice_stop_and_stream_without_allocation_or_page_fault() {
     set_log_level(LogLevel::Error);
     let instance = format!("zeroalloc-spline-{}", std::process::id());
-    let (ports, stop, plant) = stub_and_ports(&instance, "zeroalloc-spline-rt", Duration::ZERO);
+    let (ports, stop, plant) = stub_and_ports(
+        &instance,
+        "zeroalloc-spline-rt",
+        Arc::new(AtomicBool::new(true)),
+    );
     let (rt_ends, mut gateway_ends, mut events, active) = ring::build(16_384);
     let status = Arc::new(SharedStatus::new());
 
@@ -450,7 +459,8 @@ fn spline_splice_stop_and_stream_without_allocation_or_page_fault() {
 fn autostart_waits_in_init_for_a_late_first_frame() {
     set_log_level(LogLevel::Error);
     let instance = format!("autostart-{}", std::process::id());
-    let (ports, stop, plant) = stub_and_ports(&instance, "autostart-rt", Duration::from_millis(50));
+    let speak = Arc::new(AtomicBool::new(false));
+    let (ports, stop, plant) = stub_and_ports(&instance, "autostart-rt", Arc::clone(&speak));
     let (rt_ends, _gateway_ends, _events, active) = ring::build(16_384);
     let status = Arc::new(SharedStatus::new());
     let initial = sine_slot();
@@ -477,12 +487,14 @@ fn autostart_waits_in_init_for_a_late_first_frame() {
     )
     .unwrap();
     // The stub's frames carry no wall-clock stamp and repeat while unanswered: the sensor
-    // timeout alone is armed (1000 cycles, well past the 50 ms of silence).
+    // timeout alone is armed (1000 cycles; the supervisor does not count it before a first frame).
     rt_loop.set_safety(tdcimd::monitors::SafetyLimits::minimal(N_JOINTS, 1_000));
     rt_loop.run_cycles(10);
     // Init means no frame has arrived: the first one moves the supervisor to Ready.
     let state_while_silent = rt_loop.state();
-    // Until the stub speaks (50 ms) and a little after; the stub answers within the cycle.
+    // Only now may the stub speak: the silence lasted exactly as long as the test said.
+    speak.store(true, Ordering::Release);
+    // The 5 s bound only turns a lost request into a failure instead of a hang.
     let deadline = Instant::now() + Duration::from_secs(5);
     while rt_loop.state() != State::Running && Instant::now() < deadline {
         rt_loop.run_cycles(10);
