@@ -214,7 +214,8 @@ fn all_monitors_armed() -> tdcimd::monitors::SafetyLimits {
 fn ten_thousand_cycles_without_allocation_or_page_fault() {
     set_log_level(LogLevel::Error);
     let instance = format!("zeroalloc-{}", std::process::id());
-    let (ports, stop, plant) = stub_and_ports(&instance, "zeroalloc-rt", Arc::new(AtomicBool::new(true)));
+    let (ports, stop, plant) =
+        stub_and_ports(&instance, "zeroalloc-rt", Arc::new(AtomicBool::new(true)));
     let (rt_ends, _gateway_ends, _events, active) = ring::build(16_384);
     let status = Arc::new(SharedStatus::new());
     let initial = sine_slot();
