@@ -486,6 +486,12 @@ impl DaemonConfig {
             if joint.name.is_empty() {
                 return fail(&key("name"), "empty, expected a joint name".into());
             }
+            if let Some(problem) = joint_name_problem(&joint.name) {
+                return fail(
+                    &key("name"),
+                    format!("`{}` {problem}", joint.name.escape_debug()),
+                );
+            }
             if self.joints[..joint_idx]
                 .iter()
                 .any(|other| other.name == joint.name)
@@ -672,6 +678,28 @@ impl DaemonConfig {
     }
 }
 
+/// Why `name` cannot be a joint name, if it cannot: it must fit the status report
+/// (`JOINT_NAME_MAX_BYTES`) and be usable as a CSV/JSON trajectory column header.
+fn joint_name_problem(name: &str) -> Option<String> {
+    use tdcim_shm_types::JOINT_NAME_MAX_BYTES;
+    if name.len() > JOINT_NAME_MAX_BYTES {
+        return Some(format!(
+            "is {} bytes, expected at most {JOINT_NAME_MAX_BYTES}",
+            name.len()
+        ));
+    }
+    if name == "t" || name.starts_with("qd_") {
+        return Some("is reserved for trajectory file columns (`t`, `qd_<joint>`)".into());
+    }
+    if name.trim() != name || name.chars().any(|c| c.is_control() || c == ',' || c == '"') {
+        return Some(
+            "is invalid, expected no control characters, commas, quotes or surrounding blanks"
+                .into(),
+        );
+    }
+    None
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
@@ -698,6 +726,36 @@ mbar = 0.0058
         assert_eq!(config.period(), Nanos(1_000_000));
         assert_eq!(config.controller.kind, ControllerKind::Tdcim);
         assert_eq!(config.controller_config().max_dt, Nanos(50_000_000));
+    }
+
+    #[test]
+    fn joint_names_must_fit_the_status_report_and_a_csv_header() {
+        let long = "a".repeat(32);
+        let cases = [
+            (
+                long.as_str(),
+                format!("t.toml: key `joints[1].name`: `{long}` is 32 bytes, expected at most 31"),
+            ),
+            (
+                "t",
+                "t.toml: key `joints[1].name`: `t` is reserved for trajectory file columns \
+                 (`t`, `qd_<joint>`)"
+                    .to_string(),
+            ),
+            (
+                "a,b",
+                "t.toml: key `joints[1].name`: `a,b` is invalid, expected no control \
+                 characters, commas, quotes or surrounding blanks"
+                    .to_string(),
+            ),
+        ];
+        for (name, expected) in cases {
+            let text = MINIMAL.replace("\"elbow\"", &format!("\"{name}\""));
+            assert_eq!(parse(&text).unwrap_err().to_string(), expected);
+        }
+        let fits = "b".repeat(31);
+        let config = parse(&MINIMAL.replace("\"elbow\"", &format!("\"{fits}\""))).unwrap();
+        assert_eq!(config.joints[1].name, fits);
     }
 
     #[test]

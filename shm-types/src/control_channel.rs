@@ -21,6 +21,12 @@ pub const MAX_POINTS_PER_CHUNK: usize = 64;
 pub const MESSAGE_CAPACITY: usize = 256;
 /// Capacity of `StatusReport::recorder_path`, bytes of UTF-8.
 pub const RECORDER_PATH_CAPACITY: usize = 128;
+/// Size of one `StatusReport::joint_names` slot, bytes: a name of up to
+/// [`JOINT_NAME_MAX_BYTES`] bytes of UTF-8, NUL padded (at least one NUL).
+pub const JOINT_NAME_SLOT: usize = 32;
+/// Longest joint name a `StatusReport` carries, bytes of UTF-8 (the daemon refuses longer
+/// names in its configuration).
+pub const JOINT_NAME_MAX_BYTES: usize = JOINT_NAME_SLOT - 1;
 
 /// What a [`ClientRequest`] asks for. The wire field `ClientRequest::kind` is a `u32`; convert
 /// with [`RequestKind::from_u32`] and [`RequestKind::as_u32`].
@@ -114,7 +120,7 @@ pub const POINT_FLAG_HAS_VELOCITY: u32 = 1 << 0;
 /// One trajectory knot: time, positions and (optionally) velocities of every joint.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::TrajPoint/v1")]
+#[type_name("tdcim::TrajPoint/v2")]
 pub struct TrajPoint {
     /// Time from the trajectory's start, s; strictly increasing along a trajectory.
     pub t_s: f64,
@@ -165,7 +171,7 @@ pub const PARAM_CONTROLLER: u32 = 1 << 5;
 /// `JointGains`/`ControllerConfig`; the daemon converts and validates).
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::ControlParams/v1")]
+#[type_name("tdcim::ControlParams/v2")]
 pub struct ControlParams {
     /// Constant inertia estimate `Mbar` per joint (kg m² for a revolute joint), > 0.
     pub mbar: [f64; MAX_JOINTS],
@@ -214,7 +220,7 @@ pub const UPLOAD_FLAG_SPLICE: u32 = 1 << 1;
 /// Written by tdcim-client; read by tdcimd's gateway thread.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::ClientRequest/v1")]
+#[type_name("tdcim::ClientRequest/v2")]
 pub struct ClientRequest {
     /// Magic [`REQUEST_MAGIC`], ABI version, joint count of the points/params (0 if none).
     pub header: FrameHeader,
@@ -334,7 +340,7 @@ impl core::error::Error for RequestError {
 /// The daemon's status, carried in every [`ClientResponse`].
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::StatusReport/v1")]
+#[type_name("tdcim::StatusReport/v2")]
 pub struct StatusReport {
     /// Daemon state (`STATE_*`).
     pub state: u32,
@@ -359,6 +365,10 @@ pub struct StatusReport {
     /// UTF-8 path of the last flight-recorder dump (empty if none); use
     /// [`Self::recorder_path`] / [`Self::set_recorder_path`].
     pub recorder_path: [u8; RECORDER_PATH_CAPACITY],
+    /// The daemon's joint names in joint order (entries at and above the response header's
+    /// `n_joints` are empty): UTF-8, NUL padded; use [`Self::joint_name`] /
+    /// [`Self::set_joint_name`].
+    pub joint_names: [[u8; JOINT_NAME_SLOT]; MAX_JOINTS],
 }
 
 impl StatusReport {
@@ -376,6 +386,7 @@ impl StatusReport {
             flags: 0,
             recorder_path_len: 0,
             recorder_path: [0; RECORDER_PATH_CAPACITY],
+            joint_names: [[0; JOINT_NAME_SLOT]; MAX_JOINTS],
         }
     }
 
@@ -390,6 +401,33 @@ impl StatusReport {
     /// The stored path (the valid UTF-8 prefix, whatever the peer wrote).
     pub fn recorder_path(&self) -> &str {
         decode_str(&self.recorder_path, self.recorder_path_len)
+    }
+
+    /// Stores the name of joint `joint_idx`, NUL padded. Returns `false` (and stores nothing)
+    /// if `joint_idx` is not below [`MAX_JOINTS`], or if `name` is longer than
+    /// [`JOINT_NAME_MAX_BYTES`] or contains a NUL: a joint name is never truncated.
+    pub fn set_joint_name(&mut self, joint_idx: usize, name: &str) -> bool {
+        let Some(slot) = self.joint_names.get_mut(joint_idx) else {
+            return false;
+        };
+        if name.len() > JOINT_NAME_MAX_BYTES || name.as_bytes().contains(&0) {
+            return false;
+        }
+        encode_str_truncated(slot, name);
+        true
+    }
+
+    /// The name of joint `joint_idx`: the bytes up to the first NUL (the valid UTF-8 prefix,
+    /// whatever the peer wrote); empty if `joint_idx` is not below [`MAX_JOINTS`].
+    pub fn joint_name(&self, joint_idx: usize) -> &str {
+        let Some(slot) = self.joint_names.get(joint_idx) else {
+            return "";
+        };
+        let len = slot
+            .iter()
+            .position(|&byte| byte == 0)
+            .unwrap_or(slot.len());
+        decode_str(slot, len as u32)
     }
 }
 
@@ -423,7 +461,7 @@ pub const REJECT_INTERNAL: u32 = 8;
 /// Written by tdcimd's gateway thread; read by tdcim-client.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::ClientResponse/v1")]
+#[type_name("tdcim::ClientResponse/v2")]
 pub struct ClientResponse {
     /// Magic [`RESPONSE_MAGIC`], ABI version, the daemon's joint count.
     pub header: FrameHeader,

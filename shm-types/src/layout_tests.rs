@@ -145,7 +145,7 @@ fn client_request_layout() {
 
 #[test]
 fn status_report_layout() {
-    check_layout!(StatusReport, StatusReport::zeroed(), size = 184, align = 8, {
+    check_layout!(StatusReport, StatusReport::zeroed(), size = 696, align = 8, {
         state: 0,
         fault_code: 4,
         cycle: 8,
@@ -157,12 +157,13 @@ fn status_report_layout() {
         flags: 48,
         recorder_path_len: 52,
         recorder_path: 56,
+        joint_names: 184,
     });
 }
 
 #[test]
 fn client_response_layout() {
-    check_layout!(ClientResponse, ClientResponse::zeroed(), size = 472, align = 8, {
+    check_layout!(ClientResponse, ClientResponse::zeroed(), size = 984, align = 8, {
         header: 0,
         request_id: 8,
         kind: 12,

@@ -191,6 +191,40 @@ fn recorder_path_truncates() {
 }
 
 #[test]
+fn joint_names_round_trip_and_are_never_truncated() {
+    let mut status = StatusReport::zeroed();
+    assert!(status.set_joint_name(0, "shoulder"));
+    assert!(status.set_joint_name(1, "Ellbogen-ü"));
+    let longest: String = std::iter::repeat_n('a', JOINT_NAME_MAX_BYTES).collect();
+    assert!(status.set_joint_name(MAX_JOINTS - 1, &longest));
+    assert_eq!(status.joint_name(0), "shoulder");
+    assert_eq!(status.joint_name(1), "Ellbogen-ü");
+    assert_eq!(status.joint_name(2), "");
+    assert_eq!(status.joint_name(MAX_JOINTS - 1), longest);
+    assert_eq!(status.joint_names[MAX_JOINTS - 1][JOINT_NAME_MAX_BYTES], 0);
+    // Refused, and nothing stored: too long, a NUL inside, an index past the arrays.
+    let too_long: String = std::iter::repeat_n('b', JOINT_NAME_SLOT).collect();
+    assert!(!status.set_joint_name(0, &too_long));
+    assert!(!status.set_joint_name(0, "a\0b"));
+    assert!(!status.set_joint_name(MAX_JOINTS, "x"));
+    assert_eq!(status.joint_name(0), "shoulder");
+    assert_eq!(status.joint_name(MAX_JOINTS), "");
+    // A shorter name overwrites a longer one completely.
+    assert!(status.set_joint_name(1, "el"));
+    assert_eq!(status.joint_name(1), "el");
+}
+
+#[test]
+fn joint_name_from_a_broken_peer_is_read_safely() {
+    let mut status = StatusReport::zeroed();
+    // No NUL at all and invalid UTF-8 in the middle: the valid prefix is returned.
+    status.joint_names[0] = [b'x'; JOINT_NAME_SLOT];
+    assert_eq!(status.joint_name(0).len(), JOINT_NAME_SLOT);
+    status.joint_names[1][..4].copy_from_slice(&[b'o', b'k', 0xFF, b'z']);
+    assert_eq!(status.joint_name(1), "ok");
+}
+
+#[test]
 fn request_kinds_round_trip() {
     for (i, kind) in RequestKind::ALL.iter().enumerate() {
         assert_eq!(kind.as_u32() as usize, i + 1);
