@@ -499,6 +499,14 @@ fn status_report(status: &SharedStatus, upload: &Upload) -> StatusReport {
         // The configuration refused names that do not fit (`JOINT_NAME_MAX_BYTES`).
         report.set_joint_name(joint_idx, name);
     }
+    // What an upload is checked against, so that a client checks a file exactly as the
+    // commit will (all but the start position).
+    let limits = upload.spline_limits();
+    report.max_trajectory_points = u32::try_from(upload.capacity()).unwrap_or(u32::MAX);
+    report.position_min_rad = limits.q_min_rad;
+    report.position_max_rad = limits.q_max_rad;
+    report.velocity_limit_rad_s = limits.qd_max_rad_s;
+    report.acceleration_limit_rad_s2 = limits.qdd_max_rad_s2;
     match upload.committed() {
         Some((id, n_points)) if status.state.load(Ordering::Relaxed) != STATE_RUNNING => {
             report.trajectory_id = id;

@@ -125,6 +125,11 @@ impl Upload {
         &self.limits.joint_names
     }
 
+    /// The most points an upload may have (`trajectory.max_points`).
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
     /// The limits uploads are checked against (as the spline module takes them).
     pub fn spline_limits(&self) -> &Limits {
         &self.spline_limits

@@ -369,6 +369,18 @@ pub struct StatusReport {
     /// `n_joints` are empty): UTF-8, NUL padded; use [`Self::joint_name`] /
     /// [`Self::set_joint_name`].
     pub joint_names: [[u8; JOINT_NAME_SLOT]; MAX_JOINTS],
+    /// Most points an uploaded trajectory may have (`trajectory.max_points`; at least 2).
+    pub max_trajectory_points: u32,
+    // Explicit padding, always 0: the layout has no implicit holes.
+    pub(crate) _reserved0: u32,
+    /// Per joint, the lowest position an uploaded trajectory may reach, rad (`-inf`: none).
+    pub position_min_rad: [f64; MAX_JOINTS],
+    /// Per joint, the highest position an uploaded trajectory may reach, rad (`inf`: none).
+    pub position_max_rad: [f64; MAX_JOINTS],
+    /// Per joint, the largest speed of an uploaded trajectory, rad/s (`inf`: none).
+    pub velocity_limit_rad_s: [f64; MAX_JOINTS],
+    /// Per joint, the largest acceleration of an uploaded trajectory, rad/s² (`inf`: none).
+    pub acceleration_limit_rad_s2: [f64; MAX_JOINTS],
 }
 
 impl StatusReport {
@@ -387,6 +399,12 @@ impl StatusReport {
             recorder_path_len: 0,
             recorder_path: [0; RECORDER_PATH_CAPACITY],
             joint_names: [[0; JOINT_NAME_SLOT]; MAX_JOINTS],
+            max_trajectory_points: 0,
+            _reserved0: 0,
+            position_min_rad: [0.0; MAX_JOINTS],
+            position_max_rad: [0.0; MAX_JOINTS],
+            velocity_limit_rad_s: [0.0; MAX_JOINTS],
+            acceleration_limit_rad_s2: [0.0; MAX_JOINTS],
         }
     }
 

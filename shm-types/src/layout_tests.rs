@@ -145,7 +145,7 @@ fn client_request_layout() {
 
 #[test]
 fn status_report_layout() {
-    check_layout!(StatusReport, StatusReport::zeroed(), size = 696, align = 8, {
+    check_layout!(StatusReport, StatusReport::zeroed(), size = 1216, align = 8, {
         state: 0,
         fault_code: 4,
         cycle: 8,
@@ -158,12 +158,18 @@ fn status_report_layout() {
         recorder_path_len: 52,
         recorder_path: 56,
         joint_names: 184,
+        max_trajectory_points: 696,
+        _reserved0: 700,
+        position_min_rad: 704,
+        position_max_rad: 832,
+        velocity_limit_rad_s: 960,
+        acceleration_limit_rad_s2: 1088,
     });
 }
 
 #[test]
 fn client_response_layout() {
-    check_layout!(ClientResponse, ClientResponse::zeroed(), size = 984, align = 8, {
+    check_layout!(ClientResponse, ClientResponse::zeroed(), size = 1504, align = 8, {
         header: 0,
         request_id: 8,
         kind: 12,
