@@ -42,6 +42,12 @@ pub fn reject_name(code: u32) -> &'static str {
 /// and SIGTERM instead of the process dying.
 pub fn client_node(name: &str, handle_signals: bool) -> anyhow::Result<Node<ipc::Service>> {
     set_log_level(LogLevel::Error);
+    // A user outside group tdcim may still get a node (measured in the systemd VM test) but
+    // never sees the services under the root path: that is "join the group", not "no tdcimd
+    // serves", which told a non-member to start a daemon that was running.
+    if let Some(root_path) = root_path_denied() {
+        return Err(Failure::permission_denied(&root_path).into());
+    }
     let mode = if handle_signals {
         SignalHandlingMode::HandleTerminationRequests
     } else {

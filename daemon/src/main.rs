@@ -590,9 +590,12 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
             let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Ready]);
             info!("ready: {good_cycles} good cycles");
         }
+        // The watchdog asks "is the loop alive", not "is the run going well": a Fault (torque
+        // off, latched until an operator's reset) keeps it fed. Starving it in Fault made
+        // systemd kill and restart the daemon, and the new one came up in Ready, holding with
+        // torque on: a latched fault cleared with nobody asking.
         let heartbeat = status.heartbeat.load(Ordering::Acquire);
-        let healthy = heartbeat != last_heartbeat
-            && status.state.load(Ordering::Relaxed) != tdcim_shm_types::STATE_FAULT;
+        let healthy = heartbeat != last_heartbeat;
         if watchdog && healthy && last_pet.elapsed() >= watchdog_interval {
             let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Watchdog]);
             last_pet = Instant::now();
