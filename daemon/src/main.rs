@@ -101,19 +101,29 @@ fn main() {
         eprintln!("tdcimd: error: {error}");
         std::process::exit(1);
     }
-    let result = match &cli.command {
-        Some(Command::CheckConfig { file }) => check_config(file),
+    match &cli.command {
+        Some(Command::CheckConfig { file }) => {
+            // A configuration that does not pass is rejected input: exit 2, said once.
+            if let Err(error) = check_config(file) {
+                eprintln!("tdcimd: error: {error:#}");
+                std::process::exit(EXIT_REJECTED);
+            }
+        }
         Some(Command::Doctor { json, config }) => {
             std::process::exit(tdcimd::doctor::run(*json, config.as_deref()))
         }
-        None => run_daemon(&cli),
-    };
-    if let Err(error) = result {
-        error!("{error:#}");
-        eprintln!("tdcimd: error: {error:#}");
-        std::process::exit(1);
+        None => {
+            // Once, on stderr (the journal under systemd), whatever RUST_LOG filters.
+            if let Err(error) = run_daemon(&cli) {
+                eprintln!("tdcimd: error: {error:#}");
+                std::process::exit(1);
+            }
+        }
     }
 }
+
+/// Exit status of `check-config` for a file that does not pass (as the client's exit 2).
+const EXIT_REJECTED: i32 = 2;
 
 /// Logs the CAN backend's faults as they come and its counters every 2 s when they changed
 /// (and always with `last`).

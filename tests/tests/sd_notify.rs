@@ -69,17 +69,21 @@ fn ready_means_served_and_a_fault_keeps_the_watchdog_fed() {
         &["serve", SCENARIO, "--instance", &instance],
         dir.path(),
     );
-    let notify_socket = format!("NOTIFY_SOCKET={}", socket_path.display());
+    // As systemd starts it: NOTIFY_SOCKET, WATCHDOG_USEC and WATCHDOG_PID = the daemon's own
+    // pid (the shell execs tdcimd, so `$$` is it). Watchdog 1 s: a notification every 0.5 s
+    // while the loop runs.
+    let script = format!(
+        "export NOTIFY_SOCKET='{}' WATCHDOG_USEC=1000000 WATCHDOG_PID=$$; exec \"$0\" \"$@\"",
+        socket_path.display()
+    );
     let tdcimd = bin.join("tdcimd").display().to_string();
     let config = config.display().to_string();
-    // `env` execs the daemon: the notifications come from the daemon's own pid. Watchdog
-    // interval 1 s: the daemon notifies every 0.5 s while its loop runs.
     let mut daemon = ChildGuard::spawn(
         "daemon",
-        Path::new("env"),
+        Path::new("sh"),
         &[
-            &notify_socket,
-            "WATCHDOG_USEC=1000000",
+            "-c",
+            &script,
             &tdcimd,
             "--config",
             &config,
