@@ -71,7 +71,11 @@ impl Channel {
             if let Some(response) = pending.receive().unwrap() {
                 return *response.payload();
             }
-            assert!(Instant::now() < deadline, "no answer from tdcimd");
+            assert!(
+                Instant::now() < deadline,
+                "no answer from tdcimd to {} within 10 s",
+                RequestKind::from_u32(request.kind).map_or("?", RequestKind::name)
+            );
             std::thread::sleep(Duration::from_micros(200));
         }
     }
@@ -191,12 +195,26 @@ fn start_pair(dir: &TempDir, test: &str, lockstep: bool, extra: &str) -> Pair {
         plant_args.push("--lockstep");
         daemon_args.push("--lockstep");
     }
-    let plant = ChildGuard::spawn(
-        "plant",
-        &bin.join("tdcim-plant-sim"),
-        &plant_args,
-        dir.path(),
-    );
+    // In real time the plant is a drive: SCHED_FIFO 70, below the daemon's 80, as the demo runs
+    // it (plain, on a loaded machine it starved, sensor frames went missing and the run faulted
+    // under the test's feet). Lockstep: both spin, so it runs plain.
+    let plant = if lockstep {
+        ChildGuard::spawn(
+            "plant",
+            &bin.join("tdcim-plant-sim"),
+            &plant_args,
+            dir.path(),
+        )
+    } else {
+        ChildGuard::spawn_fifo(
+            "plant",
+            &bin.join("tdcim-plant-sim"),
+            &plant_args,
+            dir.path(),
+            70,
+        )
+        .0
+    };
     let daemon = ChildGuard::spawn("daemon", &bin.join("tdcimd"), &daemon_args, dir.path());
     let mut channel = Channel::connect(&instance);
     assert!(
