@@ -43,7 +43,14 @@ fn scara() -> Scenario {
     Scenario::load(&path).unwrap()
 }
 
-/// Runs the drives on `iface` in a thread until `stop` is set; returns them at the end.
+/// How long the drives may take to act on a silent bus once the master fell silent: only a
+/// bound that turns a watchdog that never fires into a failure (the VM's clock is emulated and
+/// a loaded host stalls it for whole seconds), not a timing assertion.
+const SILENCE_BOUND: Duration = Duration::from_secs(30);
+
+/// Runs the drives on `iface` in a thread; once `silence` is set (the master stopped talking)
+/// until every drive has quick-stopped on its own watchdog, or [`SILENCE_BOUND`] passed; returns
+/// them at the end.
 fn spawn_drives(iface: &str, watchdog_ms: u64) -> (Arc<AtomicBool>, thread::JoinHandle<CanDrives>) {
     let mut config = CanDrivesConfig::new().unwrap();
     config.watchdog_timeout_ns = watchdog_ms * 1_000_000;
@@ -52,9 +59,18 @@ fn spawn_drives(iface: &str, watchdog_ms: u64) -> (Arc<AtomicBool>, thread::Join
     let stop = Arc::new(AtomicBool::new(false));
     let stop_flag = stop.clone();
     let handle = thread::spawn(move || {
+        let mut silent_since = None;
         drives
-            .run(&mut link, Duration::from_millis(1), &mut |_| {
-                stop_flag.load(Ordering::Relaxed)
+            .run(&mut link, Duration::from_millis(1), &mut |drives| {
+                if !stop_flag.load(Ordering::Relaxed) {
+                    return false;
+                }
+                let since = *silent_since.get_or_insert_with(Instant::now);
+                let all_stopped = drives
+                    .drives()
+                    .iter()
+                    .all(|drive| drive.drive_state() == DriveState::QuickStopActive);
+                all_stopped || since.elapsed() > SILENCE_BOUND
             })
             .unwrap();
         drives
@@ -147,8 +163,8 @@ fn two_drives_on_vcan_reach_operation_enabled_move_and_stop_on_silence() {
     // A bus-off error frame reaches the drives' socket through its error mask.
     let bus_off = CanErrorFrame::new_error(CAN_ERR_BUSOFF, &[0; 8]).unwrap();
     socket.write_frame(&bus_off).unwrap();
-    // Silence: the drive-side watchdog (200 ms) removes torque.
-    thread::sleep(Duration::from_millis(600));
+    // Silence: the drive-side watchdog (200 ms) removes torque; the drives' thread ends when
+    // every drive has (waiting on that event, not on 600 ms of an emulated clock).
     stop.store(true, Ordering::Relaxed);
     let drives = handle.join().unwrap();
     let stats = drives.stats();
