@@ -9,13 +9,23 @@ use iceoryx2::port::client::Client;
 use iceoryx2::prelude::*;
 use tdcim_shm_types::*;
 
-use crate::exit::{Failure, fail_rejected, fail_unreachable};
+use iceoryx2::service::builder::request_response::RequestResponseOpenError;
+use iceoryx2::service::port_factory::client::ClientCreateError;
+
+use crate::exit::{Failure, fail_busy, fail_rejected, fail_unreachable};
 use crate::trajfile::TrajFile;
 
 /// A connection to tdcimd's command channel.
 pub struct Daemon {
     // The node must outlive its ports.
     client: Client<ipc::Service, ClientRequest, (), ClientResponse, ()>,
+    service: iceoryx2::service::port_factory::request_response::PortFactory<
+        ipc::Service,
+        ClientRequest,
+        (),
+        ClientResponse,
+        (),
+    >,
     _node: Node<ipc::Service>,
     next_request_id: u32,
     timeout: Duration,
@@ -101,19 +111,21 @@ impl Daemon {
             .service_builder(&name)
             .request_response::<ClientRequest, ClientResponse>()
             .open()
-            .map_err(|error| {
-                fail_unreachable(format!(
-                    "no tdcimd serves `{name}` ({error:?}); start it (`tdcimd --config ...`, or \
-                     `systemctl start tdcimd`), or pass the right --instance"
-                ))
+            .map_err(|error| open_error(&name, error))?;
+        let client = service
+            .client_builder()
+            .create()
+            .map_err(|error| match error {
+                ClientCreateError::ExceedsMaxSupportedClients => fail_busy(format!(
+                    "tdcimd on `{name}` is busy: all {} client slots are taken; retry when a \
+                 client has finished",
+                    service.static_config().max_clients()
+                )),
+                other => anyhow::anyhow!("cannot attach to `{name}`: {other:?}"),
             })?;
-        let client = service.client_builder().create().map_err(|error| {
-            fail_unreachable(format!(
-                "cannot attach to `{name}` ({error:?}); too many clients connected? retry"
-            ))
-        })?;
         Ok(Daemon {
             client,
+            service,
             _node: node,
             next_request_id: std::process::id().wrapping_mul(1000),
             timeout,
@@ -155,6 +167,14 @@ impl Daemon {
                 } else {
                     format!("instance `{}`", self.instance)
                 };
+                if self.service.dynamic_config().number_of_servers() > 0 {
+                    // The daemon's server port is there: it runs, but did not get to us.
+                    return Err(fail_busy(format!(
+                        "tdcimd ({instance}) is busy: it did not answer {kind_name} within \
+                         {:.1} s; retry, or allow longer with --timeout-ms",
+                        self.timeout.as_secs_f64()
+                    )));
+                }
                 return Err(fail_unreachable(format!(
                     "tdcimd ({instance}) did not answer {kind_name} within {:.1} s; is it \
                      running? (`systemctl status tdcimd`, or start it)",
@@ -172,6 +192,12 @@ impl Daemon {
             Ok(response)
         } else {
             let kind_name = RequestKind::from_u32(request.kind).map_or("?", RequestKind::name);
+            if response.reject_code == REJECT_BUSY {
+                return Err(fail_busy(format!(
+                    "tdcimd is busy: {kind_name} not done ({}); retry",
+                    response.message()
+                )));
+            }
             Err(fail_rejected(format!(
                 "{kind_name} rejected ({}): {}",
                 reject_name(response.reject_code),
@@ -224,6 +250,34 @@ impl Daemon {
     }
 }
 
+/// The client's error for a failed open of the control service: exit 3 only when no daemon
+/// serves it, "busy" (exit 1) when it is there but full.
+fn open_error(name: &ServiceName, error: RequestResponseOpenError) -> anyhow::Error {
+    use RequestResponseOpenError as E;
+    match error {
+        E::DoesNotExist => fail_unreachable(format!(
+            "no tdcimd serves `{name}`; start it (`tdcimd --config ...`, or `systemctl start \
+             tdcimd`), or pass the right --instance"
+        )),
+        E::IsMarkedForDestruction => fail_unreachable(format!(
+            "tdcimd on `{name}` is shutting down; start it again, or retry"
+        )),
+        E::ExceedsMaxNumberOfNodes => fail_busy(format!(
+            "tdcimd on `{name}` is busy: the most processes that may use it at once already \
+             do; retry when a client has finished"
+        )),
+        E::InsufficientPermissions => match root_path_denied() {
+            Some(root_path) => Failure::permission_denied(&root_path).into(),
+            None => anyhow::anyhow!("permission denied opening `{name}`"),
+        },
+        E::IncompatibleRequestType | E::IncompatibleResponseType => anyhow::anyhow!(
+            "tdcimd on `{name}` speaks another frame layout than this client (ABI v{ABI_VERSION}); \
+             install client and daemon from one release"
+        ),
+        other => anyhow::anyhow!("cannot open `{name}`: {other:?}"),
+    }
+}
+
 /// A file point as a wire point.
 pub fn to_traj_point(point: &crate::trajfile::FilePoint) -> TrajPoint {
     let mut wire = TrajPoint::zeroed();
@@ -256,7 +310,18 @@ pub fn status_json(status: &StatusReport) -> serde_json::Value {
         "lockstep": status.flags & TELEMETRY_FLAG_LOCKSTEP != 0,
         "streaming": status.flags & TELEMETRY_FLAG_STREAMING != 0,
         "recorder_path": status.recorder_path(),
+        "joints": joint_names(status),
+        "max_trajectory_points": status.max_trajectory_points,
     })
+}
+
+/// The joint names a status report carries (up to the first empty one).
+pub fn joint_names(status: &StatusReport) -> Vec<String> {
+    (0..MAX_JOINTS)
+        .map(|joint_idx| status.joint_name(joint_idx))
+        .take_while(|name| !name.is_empty())
+        .map(str::to_string)
+        .collect()
 }
 
 /// A human view of a status report, one line.
@@ -273,7 +338,7 @@ pub fn status_text(status: &StatusReport) -> String {
     }
     format!(
         "state {} (fault {}), cycle {}, overruns {}, sensor misses {}, telemetry drops {}, \
-         trajectory {} ({} points){}",
+         trajectory {} ({} points), joints {}{}",
         state_name(status.state),
         fault_name(status.fault_code),
         status.cycle,
@@ -282,6 +347,7 @@ pub fn status_text(status: &StatusReport) -> String {
         status.telemetry_drops,
         status.trajectory_id,
         status.trajectory_points,
+        joint_names(status).join(", "),
         if flags.is_empty() {
             String::new()
         } else {

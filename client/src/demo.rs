@@ -36,7 +36,7 @@ pub struct DemoArgs {
     #[arg(long)]
     lockstep: bool,
     /// Knots per second of the uploaded circle.
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, default_value_t = 100.0, value_parser = tdcim_client::options::positive)]
     rate: f64,
 }
 
@@ -264,7 +264,7 @@ fn wait_ready(
                 Ok(status) if status.state == STATE_FAULT => {
                     // A fault between runs (on a loaded machine, most often sensor-stale):
                     // say so and re-arm; the daemon holds the measured position after reset.
-                    eprintln!(
+                    tdcim_client::warnln!(
                         "demo: tdcimd reports fault {}; resetting it",
                         fault_name(status.fault_code)
                     );
@@ -300,7 +300,7 @@ fn chrt_allowed() -> bool {
 }
 
 /// Runs the demo.
-pub fn run(args: &DemoArgs, json: bool, timeout: Duration) -> anyhow::Result<()> {
+pub fn run(args: &DemoArgs, instance: &str, json: bool, timeout: Duration) -> anyhow::Result<()> {
     let scenario_path = locate("scenarios/paper-scara-circle.toml", args.scenario.as_ref())?;
     let config_path = locate("daemon/config/paper-scara.toml", args.config.as_ref())?;
     let scenario = read_scenario(&scenario_path)?;
@@ -308,7 +308,12 @@ pub fn run(args: &DemoArgs, json: bool, timeout: Duration) -> anyhow::Result<()>
     let daemon_bin = sibling_binary("tdcimd")?;
     std::fs::create_dir_all(&args.out_dir)
         .with_context(|| format!("cannot create {}", args.out_dir.display()))?;
-    let instance = format!("demo-{}", std::process::id());
+    // `--instance` names the demo's private instance; by default one is made up per process.
+    let instance = if instance.is_empty() {
+        format!("demo-{}", std::process::id())
+    } else {
+        instance.to_string()
+    };
     // Ctrl-C and SIGTERM end the waits below; `children` is then dropped, stopping both.
     let node = client_node("tdcim-client-demo", true)?;
     let mut children = Children {
@@ -340,7 +345,7 @@ pub fn run(args: &DemoArgs, json: bool, timeout: Duration) -> anyhow::Result<()>
         daemon_command.arg("--lockstep");
     }
     if !json {
-        println!(
+        tdcim_client::outln!(
             "demo: starting {} and {} (instance {instance}{})",
             plant_bin.display(),
             daemon_bin.display(),
@@ -427,7 +432,7 @@ pub fn run(args: &DemoArgs, json: bool, timeout: Duration) -> anyhow::Result<()>
         start.trajectory_id = id;
         daemon.call_accepted(start)?;
         if !json {
-            println!(
+            tdcim_client::outln!(
                 "demo: {label}: circle started (trajectory {id}), recording to {}",
                 csv.display()
             );
@@ -453,7 +458,7 @@ pub fn run(args: &DemoArgs, json: bool, timeout: Duration) -> anyhow::Result<()>
                      for real time; try `tdcim-client demo --lockstep`, see out/tdcimd.log"
                 );
             }
-            eprintln!("demo: the {label} run faulted ({reason}); running it again");
+            tdcim_client::warnln!("demo: the {label} run faulted ({reason}); running it again");
         } else {
             runs.push(Run::read(&csv, label)?);
             run_idx += 1;
@@ -522,24 +527,32 @@ pub fn run(args: &DemoArgs, json: bool, timeout: Duration) -> anyhow::Result<()>
         plots,
     };
     if json {
-        println!("{}", serde_json::to_string(&report)?);
+        tdcim_client::outln!("{}", serde_json::to_string(&report)?);
     } else {
-        println!("\nTable III analogue (max |e| while running, over shared memory):");
-        println!(
+        tdcim_client::outln!("\nTable III analogue (max |e| while running, over shared memory):");
+        tdcim_client::outln!(
             "{:<10} {:>14} {:>16} {:>8}",
-            "joint", "TDC (deg)", "TDCIM (deg)", "ratio"
+            "joint",
+            "TDC (deg)",
+            "TDCIM (deg)",
+            "ratio"
         );
         for joint in &report.joints {
-            println!(
+            tdcim_client::outln!(
                 "{:<10} {:>14.6} {:>16.6} {:>8.3}",
-                joint.name, joint.tdc_max_deg, joint.tdcim_max_deg, joint.ratio
+                joint.name,
+                joint.tdc_max_deg,
+                joint.tdcim_max_deg,
+                joint.ratio
             );
         }
-        println!(
+        tdcim_client::outln!(
             "cycles {}, overruns {}, telemetry drops {}",
-            report.cycles, report.overruns, report.telemetry_drops
+            report.cycles,
+            report.overruns,
+            report.telemetry_drops
         );
-        println!("plots: {}", report.plots.join(", "));
+        tdcim_client::outln!("plots: {}", report.plots.join(", "));
     }
     Ok(())
 }

@@ -1,5 +1,6 @@
-//! Exit codes and the error type that carries them: 0 success, 1 other failure, 2 rejected
-//! input (by the client's own checks or by the daemon), 3 daemon unreachable.
+//! Exit codes and the error type that carries them: 0 success, 1 other failure (including a
+//! busy daemon), 2 rejected input (by the client's own checks or by the daemon), 3 daemon
+//! unreachable (no daemon serves the instance).
 
 use std::fmt;
 
@@ -69,6 +70,17 @@ impl std::error::Error for Failure {}
 /// An exit-code-2 error.
 pub fn fail_rejected(message: impl Into<String>) -> anyhow::Error {
     Failure::rejected(message).into()
+}
+
+/// An exit-code-1 error for a daemon that runs but cannot serve this client now (client
+/// slots full, no answer in time while its server is up, `REJECT_BUSY`): the message says
+/// "busy", never "not running".
+pub fn fail_busy(message: impl Into<String>) -> anyhow::Error {
+    Failure {
+        code: EXIT_FAILURE,
+        message: message.into(),
+    }
+    .into()
 }
 
 /// An exit-code-3 error.

@@ -7,6 +7,10 @@ use tdcim_control::trajectory::{Elbow, ReferenceSample, Trajectory, TrajectorySp
 
 use crate::trajfile::{FilePoint, TrajFile};
 
+/// Most points a generator writes: the largest capacity a daemon can be configured with
+/// (`trajectory.max_points` <= 1 000 000).
+pub const MAX_GENERATED_POINTS: usize = 1_000_000;
+
 /// Samples a validated trajectory description every `1 / rate_hz` seconds from 0 to its end
 /// (the end included), with positions and velocities.
 pub fn sample_spec(
@@ -21,9 +25,19 @@ pub fn sample_spec(
     if !(duration_s.is_finite() && duration_s > 0.0) {
         bail!("the duration {duration_s} s must be > 0");
     }
+    // Bounded before anything is allocated: `--duration 1e9` is refused, not attempted.
+    let n_steps_f = (duration_s * rate_hz).round().max(1.0);
+    if n_steps_f >= MAX_GENERATED_POINTS as f64 {
+        bail!(
+            "{duration_s} s at {rate_hz} Hz gives {} points, at most {MAX_GENERATED_POINTS} \
+             (the largest trajectory.max_points a daemon takes); shorten --duration or lower \
+             --rate",
+            n_steps_f + 1.0
+        );
+    }
     let trajectory =
         Trajectory::new(spec, joints.len()).map_err(|error| anyhow::anyhow!("{error}"))?;
-    let n_steps = (duration_s * rate_hz).round().max(1.0) as usize;
+    let n_steps = n_steps_f as usize;
     let mut points = Vec::with_capacity(n_steps + 1);
     let mut sample = ReferenceSample::ZERO;
     let n_joints = joints.len();
@@ -142,6 +156,20 @@ mod tests {
         let last = &file.points[100];
         assert_eq!((last.t, last.q.clone()), (2.0, vec![0.5, -1.0]));
         assert_eq!(file.joints, ["j0", "j1"]);
+    }
+
+    #[test]
+    fn a_huge_duration_is_refused_before_allocating() {
+        let spec = TrajectorySpec::Hold { q_rad: vec![0.0] };
+        let error = sample_spec(&spec, &default_joint_names(1), 100.0, 1e9)
+            .expect_err("far too many points");
+        assert_eq!(
+            error.to_string(),
+            "1000000000 s at 100 Hz gives 100000000001 points, at most 1000000 (the largest \
+             trajectory.max_points a daemon takes); shorten --duration or lower --rate"
+        );
+        let fits = sample_spec(&spec, &default_joint_names(1), 100.0, 9999.99).expect("fits");
+        assert_eq!(fits.points.len(), 1_000_000);
     }
 
     #[test]

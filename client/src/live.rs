@@ -116,7 +116,7 @@ pub fn record(
             }
             let missing = gaps.see(frame.cycle);
             if missing > 0 {
-                eprintln!(
+                tdcim_client::warnln!(
                     "record: {missing} cycles missing before cycle {} (telemetry drop)",
                     frame.cycle
                 );
@@ -256,9 +256,9 @@ pub fn watch(
                 &gaps,
             );
             if json {
-                println!("{}", serde_json::to_string(&snapshot)?);
+                tdcim_client::outln!("{}", serde_json::to_string(&snapshot)?);
             } else {
-                print!("\x1b[H\x1b[2J{}", render(&snapshot, latest.is_some()));
+                tdcim_client::out!("\x1b[H\x1b[2J{}", render(&snapshot, latest.is_some()));
             }
             wakeup = NsStats::default();
             compute = NsStats::default();

@@ -9,14 +9,12 @@
 
 mod channel;
 mod demo;
-mod exit;
-mod generate;
 mod live;
 mod plot;
 mod telemetry;
-mod trajfile;
 
-use std::io::BufRead;
+use tdcim_client::{exit, generate, input, options, trajfile};
+
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -31,7 +29,7 @@ use tdcim_shm_types::*;
 use crate::channel::{Daemon, status_json, status_text};
 use crate::exit::{EXIT_OK, Failure, exit_code_of, fail_rejected};
 use crate::generate::{CircleParams, default_joint_names, per_joint};
-use crate::trajfile::{Format, TrajFile, csv_point_line};
+use crate::trajfile::{Format, Target, TrajFile};
 
 #[derive(Parser)]
 #[command(
@@ -119,60 +117,66 @@ struct GenArgs {
     #[arg(long)]
     out: Option<PathBuf>,
     /// Knots per second.
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, default_value_t = 100.0, value_parser = options::positive)]
     rate: f64,
     /// Joint names, comma separated (default: shoulder,elbow for the circle, else j0,j1,...).
     #[arg(long, value_delimiter = ',')]
     joints: Option<Vec<String>>,
     /// Circle centre x,y (m).
-    #[arg(long, value_delimiter = ',', default_values_t = [0.35, 0.2])]
+    #[arg(long, value_delimiter = ',', default_values_t = [0.35, 0.2],
+          value_parser = options::finite)]
     center: Vec<f64>,
     /// Circle radius (m).
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, default_value_t = 0.01, value_parser = options::positive)]
     radius: f64,
     /// Circle lap time (s).
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, default_value_t = 4.0, value_parser = options::positive)]
     period: f64,
     /// Link lengths l1,l2 (m).
-    #[arg(long, value_delimiter = ',', default_values_t = [0.35, 0.2])]
+    #[arg(long, value_delimiter = ',', default_values_t = [0.35, 0.2],
+          value_parser = options::positive)]
     links: Vec<f64>,
     /// Circle start angle (rad).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = options::finite)]
     start_angle: f64,
     /// Elbow branch: left (positive elbow angle) or right.
     #[arg(long, default_value = "left")]
     elbow: String,
     /// Sine amplitude per joint (rad).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = options::finite)]
     amplitude: Option<Vec<f64>>,
     /// Sine frequency per joint (Hz).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = options::non_negative)]
     frequency: Option<Vec<f64>>,
     /// Sine centre per joint (rad).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = options::finite)]
     offset: Option<Vec<f64>>,
     /// p2p start per joint (rad).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = options::finite)]
     from: Option<Vec<f64>>,
     /// p2p end per joint (rad).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = options::finite)]
     to: Option<Vec<f64>>,
     /// Hold positions per joint (rad).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = options::finite)]
     q: Option<Vec<f64>>,
     /// Duration (s) of sine, p2p and hold.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, value_parser = options::positive)]
     duration: f64,
 }
 
 #[derive(Args)]
 struct LimitArgs {
-    /// Velocity limit per joint (rad/s; one value for all).
-    #[arg(long, value_delimiter = ',')]
+    /// Velocity limit per joint (rad/s; one value for all), on top of the daemon's.
+    #[arg(long, value_delimiter = ',', value_parser = options::positive)]
     max_velocity: Option<Vec<f64>>,
-    /// Acceleration limit per joint (rad/s²).
-    #[arg(long, value_delimiter = ',')]
+    /// Acceleration limit per joint (rad/s²), on top of the daemon's.
+    #[arg(long, value_delimiter = ',', value_parser = options::positive)]
     max_acceleration: Option<Vec<f64>>,
+    /// Joint names the file's columns are mapped by, in the daemon's order (default: the
+    /// daemon's own; given to upload or stream they must equal the daemon's).
+    #[arg(long, value_delimiter = ',')]
+    joints: Option<Vec<String>>,
 }
 
 #[derive(Args)]
@@ -181,6 +185,10 @@ struct CheckArgs {
     file: PathBuf,
     #[command(flatten)]
     limits: LimitArgs,
+    /// With --joints (offline): the capacity to check against, points (default 8192, the
+    /// daemon's default trajectory.max_points).
+    #[arg(long, requires = "joints")]
+    max_points: Option<usize>,
 }
 
 #[derive(Args)]
@@ -209,19 +217,19 @@ struct UploadArgs {
 #[derive(Args)]
 struct SetParamsArgs {
     /// Constant inertia estimate per joint (kg m²).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = options::positive)]
     mbar: Option<Vec<f64>>,
     /// Derivative gain per joint (1/s).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = options::non_negative)]
     kd: Option<Vec<f64>>,
     /// Proportional gain per joint (1/s²).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = options::non_negative)]
     kp: Option<Vec<f64>>,
-    /// Torque limit per joint (Nm).
-    #[arg(long, value_delimiter = ',')]
+    /// Torque limit per joint (Nm; inf for none).
+    #[arg(long, value_delimiter = ',', value_parser = options::positive_or_inf)]
     torque_limit: Option<Vec<f64>>,
     /// Delay-estimate low-pass cut-off (Hz; 0 disables it).
-    #[arg(long)]
+    #[arg(long, value_parser = options::non_negative)]
     tde_cutoff: Option<f64>,
     /// Controller: tdc, tdcim or pd.
     #[arg(long)]
@@ -234,8 +242,12 @@ struct StreamArgs {
     source: String,
     /// Send rate (Hz): the file is resampled through its spline at this rate (default: the
     /// file's own points at their times).
-    #[arg(long)]
+    #[arg(long, value_parser = options::positive)]
     rate: Option<f64>,
+    /// Joint names of the columns, in the daemon's order (default: the daemon's own; if
+    /// given they must equal the daemon's).
+    #[arg(long, value_delimiter = ',')]
+    joints: Option<Vec<String>>,
 }
 
 #[derive(Args)]
@@ -244,7 +256,7 @@ struct WatchArgs {
     #[arg(long, value_delimiter = ',')]
     joints: Option<Vec<String>>,
     /// Stop after this long (default: until Ctrl-C).
-    #[arg(long, value_parser = parse_duration)]
+    #[arg(long, value_parser = options::duration)]
     duration: Option<Duration>,
 }
 
@@ -254,7 +266,7 @@ struct RecordArgs {
     #[arg(long)]
     out: PathBuf,
     /// Daemon time to record (frame deadlines), e.g. 10s, 500ms; default until Ctrl-C.
-    #[arg(long, value_parser = parse_duration)]
+    #[arg(long, value_parser = options::duration)]
     duration: Option<Duration>,
     /// Number of cycles to record (e.g. 10000 for 10 s at 1 kHz).
     #[arg(long)]
@@ -269,7 +281,7 @@ struct RecordArgs {
     #[arg(long, value_delimiter = ',')]
     joints: Option<Vec<String>>,
     /// Give up when no frame arrives for this long.
-    #[arg(long, default_value = "3s", value_parser = parse_duration)]
+    #[arg(long, default_value = "3s", value_parser = options::duration)]
     silence_timeout: Duration,
 }
 
@@ -285,7 +297,8 @@ struct PlotArgs {
     #[arg(long, value_delimiter = ',')]
     labels: Option<Vec<String>>,
     /// Link lengths l1,l2 for the XY path (m).
-    #[arg(long, value_delimiter = ',', default_values_t = [0.35, 0.2])]
+    #[arg(long, value_delimiter = ',', default_values_t = [0.35, 0.2],
+          value_parser = options::positive)]
     links: Vec<f64>,
     /// Figure title.
     #[arg(long)]
@@ -295,34 +308,12 @@ struct PlotArgs {
     no_xy: bool,
 }
 
-/// Parses `10s`, `500ms`, `2m`, `1.5` (seconds).
-fn parse_duration(text: &str) -> Result<Duration, String> {
-    let text = text.trim();
-    let (number, scale) = if let Some(ms) = text.strip_suffix("ms") {
-        (ms, 1e-3)
-    } else if let Some(s) = text.strip_suffix('s') {
-        (s, 1.0)
-    } else if let Some(m) = text.strip_suffix('m') {
-        (m, 60.0)
-    } else {
-        (text, 1.0)
-    };
-    let value: f64 = number
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{text}` is not a duration (examples: 10s, 500ms, 2m)"))?;
-    if !(value.is_finite() && value >= 0.0) {
-        return Err(format!("`{text}` must be >= 0"));
-    }
-    Ok(Duration::from_secs_f64(value * scale))
-}
-
 fn main() {
     let cli = Cli::parse();
     let json = cli.json;
     // Before any other iceoryx2 call: join the tdcim domain (root path, prefix).
     if let Err(error) = tdcim_shm_types::setup_domain() {
-        eprintln!("tdcim-client: {error}");
+        tdcim_client::warnln!("tdcim-client: {error}");
         std::process::exit(exit::EXIT_FAILURE);
     }
     let code = match run(cli) {
@@ -334,9 +325,9 @@ fn main() {
                 None => format!("{error:#}"),
             };
             if json {
-                println!("{}", json!({"error": message, "exit_code": code}));
+                tdcim_client::outln!("{}", json!({"error": message, "exit_code": code}));
             }
-            eprintln!("tdcim-client: {message}");
+            tdcim_client::warnln!("tdcim-client: {message}");
             code
         }
     };
@@ -350,23 +341,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     let connect = || Daemon::connect(instance, timeout);
     match cli.command {
         Command::Gen(args) => gen_command(&args, json),
-        Command::Check(args) => {
-            let (file, text) = read_traj(&args.file)?;
-            let limits = limits_from(&args.limits, file.n_joints())?;
-            check_file(&file, &text, &args.file, &limits)?;
-            report(
-                json,
-                json!({"ok": true, "points": file.points.len(), "joints": file.joints}),
-                &format!(
-                    "{}: {} points, {} joints ({}), valid",
-                    args.file.display(),
-                    file.points.len(),
-                    file.n_joints(),
-                    file.joints.join(", ")
-                ),
-            );
-            Ok(())
-        }
+        Command::Check(args) => check_command(&args, instance, timeout, json),
         Command::Upload(args) => upload_command(&args, &mut connect()?, json),
         Command::Start { id } => {
             let mut request = ClientRequest::new(RequestKind::Start, 0, 0);
@@ -415,7 +390,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Record(args) => {
             let names = match args.joints {
                 Some(names) => names,
-                None => default_joint_names(recorded_joint_count(&mut connect()?)?),
+                None => DaemonInfo::ask(&mut connect()?)?.joints,
             };
             let summary = live::record(
                 instance,
@@ -444,31 +419,204 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 summary.ended_by
             );
             report(json, serde_json::to_value(&summary)?, &text);
-            if summary.missing_cycles > 0 {
-                eprintln!(
-                    "tdcim-client: {} cycles were dropped before reaching this recorder; the \
-                     file is incomplete (see the gaps above)",
-                    summary.missing_cycles
-                );
-            }
-            Ok(())
+            record_verdict(&summary)
         }
         Command::Plot(args) => plot_command(&args, json),
-        Command::Demo(args) => demo::run(&args, json, timeout),
+        Command::Demo(args) => demo::run(&args, instance, json, timeout),
     }
 }
 
-/// The joint count of the daemon, from a status answer's header.
-fn recorded_joint_count(daemon: &mut Daemon) -> anyhow::Result<usize> {
-    let response = daemon.call(ClientRequest::new(RequestKind::Status, 0, 0))?;
-    Ok((response.header.n_joints as usize).clamp(1, MAX_JOINTS))
+/// A recording that lost cycles, or whose daemon stopped sending, is a failure (exit 1) that
+/// says how much is missing; the file holds what arrived.
+fn record_verdict(summary: &live::RecordSummary) -> anyhow::Result<()> {
+    let mut problems = Vec::new();
+    if summary.missing_cycles > 0 {
+        problems.push(format!(
+            "{} cycles were lost in {} gaps before reaching this recorder",
+            summary.missing_cycles, summary.gaps
+        ));
+    }
+    if summary.ended_by == "silence" {
+        problems.push(format!(
+            "the daemon stopped sending telemetry after cycle {} (did tdcimd die?)",
+            summary.last_cycle.unwrap_or(0)
+        ));
+    }
+    if problems.is_empty() {
+        return Ok(());
+    }
+    Err(anyhow::anyhow!(
+        "record: {}; {} is incomplete ({} frames)",
+        problems.join(", and "),
+        summary.out,
+        summary.frames
+    ))
+}
+
+/// What the daemon tells a client about its joints: names in order, the limits an upload is
+/// checked against and its capacity.
+struct DaemonInfo {
+    joints: Vec<String>,
+    limits: Limits,
+    max_points: usize,
+}
+
+impl DaemonInfo {
+    fn ask(daemon: &mut Daemon) -> anyhow::Result<DaemonInfo> {
+        let response = daemon.call_accepted(ClientRequest::new(RequestKind::Status, 0, 0))?;
+        let n_joints = response.header.n_joints as usize;
+        let status = &response.status;
+        let joints: Vec<String> = (0..n_joints.min(MAX_JOINTS))
+            .map(|joint_idx| status.joint_name(joint_idx).to_string())
+            .collect();
+        if n_joints == 0 || n_joints > MAX_JOINTS || joints.iter().any(String::is_empty) {
+            anyhow::bail!(
+                "tdcimd reports {n_joints} joints without names (`{}`); client and daemon do \
+                 not match, install both from one release",
+                joints.join(",")
+            );
+        }
+        let mut limits = Limits::UNLIMITED;
+        limits.q_min_rad[..n_joints].copy_from_slice(&status.position_min_rad[..n_joints]);
+        limits.q_max_rad[..n_joints].copy_from_slice(&status.position_max_rad[..n_joints]);
+        limits.qd_max_rad_s[..n_joints].copy_from_slice(&status.velocity_limit_rad_s[..n_joints]);
+        limits.qdd_max_rad_s2[..n_joints]
+            .copy_from_slice(&status.acceleration_limit_rad_s2[..n_joints]);
+        Ok(DaemonInfo {
+            joints,
+            limits,
+            max_points: (status.max_trajectory_points as usize).max(2),
+        })
+    }
+
+    /// The target for a file to upload or stream: the daemon's joints (`--joints`, if given,
+    /// must equal them), its limits tightened by the command's own.
+    fn target(&self, args: &LimitArgs) -> anyhow::Result<Target> {
+        if let Some(names) = &args.joints
+            && names != &self.joints
+        {
+            return Err(fail_rejected(format!(
+                "--joints {} differs from the joints the daemon drives ({}); leave --joints \
+                 out to use the daemon's",
+                names.join(","),
+                self.joints.join(", ")
+            )));
+        }
+        let mut limits = self.limits;
+        tighten(&mut limits, args, self.joints.len())?;
+        Ok(Target {
+            joints: self.joints.clone(),
+            source: "the daemon drives".into(),
+            limits,
+            max_points: self.max_points,
+        })
+    }
+}
+
+/// Lowers `limits` to the command's `--max-velocity` / `--max-acceleration` where smaller.
+fn tighten(limits: &mut Limits, args: &LimitArgs, n_joints: usize) -> anyhow::Result<()> {
+    let own = limits_from(args, n_joints)?;
+    for joint_idx in 0..n_joints {
+        limits.qd_max_rad_s[joint_idx] =
+            limits.qd_max_rad_s[joint_idx].min(own.qd_max_rad_s[joint_idx]);
+        limits.qdd_max_rad_s2[joint_idx] =
+            limits.qdd_max_rad_s2[joint_idx].min(own.qdd_max_rad_s2[joint_idx]);
+    }
+    Ok(())
+}
+
+/// Reads and checks a trajectory file for `target` (see [`trajfile::prepare`]).
+fn load_traj(path: &Path, target: &Target) -> anyhow::Result<TrajFile> {
+    let bytes = input::read_file_bounded(
+        path,
+        target.max_bytes(),
+        &format!("{} points", target.max_points),
+    )?;
+    Ok(trajfile::prepare(
+        &path.display().to_string(),
+        &bytes,
+        Format::of_path(path),
+        target,
+    )?)
+}
+
+/// `check`: exactly the checks of `upload`, against the daemon's joints, limits and capacity
+/// (asked from the running daemon), or offline against `--joints` and `--max-points`.
+fn check_command(
+    args: &CheckArgs,
+    instance: &str,
+    timeout: Duration,
+    json: bool,
+) -> anyhow::Result<()> {
+    let (target, against) = match &args.limits.joints {
+        Some(names) => {
+            if names.is_empty() || names.len() > MAX_JOINTS || names.iter().any(String::is_empty) {
+                return Err(fail_rejected(format!(
+                    "--joints needs 1..={MAX_JOINTS} non-empty names, comma separated"
+                )));
+            }
+            let mut limits = Limits::UNLIMITED;
+            tighten(&mut limits, &args.limits, names.len())?;
+            let max_points = args
+                .max_points
+                .unwrap_or(trajfile::DEFAULT_MAX_POINTS)
+                .max(2);
+            (
+                Target {
+                    joints: names.clone(),
+                    source: "--joints gives".into(),
+                    limits,
+                    max_points,
+                },
+                format!(
+                    "offline: joints from --joints, capacity {max_points} points, only the limits \
+                     given here"
+                ),
+            )
+        }
+        None => {
+            let mut daemon = Daemon::connect(instance, timeout).map_err(|error| {
+                if exit_code_of(&error) == exit::EXIT_UNREACHABLE {
+                    fail_rejected(format!(
+                        "check maps the file's columns by the daemon's joint names: give them \
+                         with --joints a,b (offline), or start tdcimd so that check can ask it \
+                         ({error:#})"
+                    ))
+                } else {
+                    error
+                }
+            })?;
+            let info = DaemonInfo::ask(&mut daemon)?;
+            let target = info.target(&args.limits)?;
+            let against = format!(
+                "checked against tdcimd: joints, limits, capacity {} points",
+                target.max_points
+            );
+            (target, against)
+        }
+    };
+    let file = load_traj(&args.file, &target)?;
+    report(
+        json,
+        json!({"ok": true, "points": file.points.len(), "joints": file.joints,
+               "against": against}),
+        &format!(
+            "{}: {} points, {} joints ({}), valid ({against}; the start position is checked at \
+             upload)",
+            args.file.display(),
+            file.points.len(),
+            file.n_joints(),
+            file.joints.join(", ")
+        ),
+    );
+    Ok(())
 }
 
 fn report(json: bool, value: serde_json::Value, text: &str) {
     if json {
-        println!("{value}");
+        tdcim_client::outln!("{value}");
     } else {
-        println!("{text}");
+        tdcim_client::outln!("{text}");
     }
 }
 
@@ -497,14 +645,6 @@ fn simple(daemon: &mut Daemon, kind: RequestKind, json: bool) -> anyhow::Result<
     Ok(())
 }
 
-fn read_traj(path: &Path) -> anyhow::Result<(TrajFile, String)> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let file = TrajFile::parse(&text, Format::of_path(path))
-        .map_err(|error| fail_rejected(format!("{}: {error}", path.display())))?;
-    Ok((file, text))
-}
-
 fn limits_from(args: &LimitArgs, n_joints: usize) -> anyhow::Result<Limits> {
     let mut limits = Limits::UNLIMITED;
     if let Some(values) = &args.max_velocity {
@@ -520,23 +660,13 @@ fn limits_from(args: &LimitArgs, n_joints: usize) -> anyhow::Result<Limits> {
     Ok(limits)
 }
 
-/// Runs the spline validation on a file; a rejection names the point, joint, limit and (for a
-/// CSV) the line.
-fn check_file(file: &TrajFile, text: &str, path: &Path, limits: &Limits) -> anyhow::Result<()> {
-    if let Err(reject) = file.check(limits) {
-        let location = match (Format::of_path(path), reject.point()) {
-            (Format::Csv, Some(point)) => csv_point_line(text, point)
-                .map(|line| format!(" (line {line})"))
-                .unwrap_or_default(),
-            _ => String::new(),
-        };
-        return Err(fail_rejected(format!(
-            "{}{location}: {}; fix the file and retry",
-            path.display(),
-            reject.named(&file.joints)
-        )));
+/// `": message"`, or nothing for an empty message.
+fn suffix(message: &str) -> String {
+    if message.is_empty() {
+        String::new()
+    } else {
+        format!(": {message}")
     }
-    Ok(())
 }
 
 fn new_trajectory_id() -> u32 {
@@ -548,9 +678,8 @@ fn new_trajectory_id() -> u32 {
 }
 
 fn upload_command(args: &UploadArgs, daemon: &mut Daemon, json: bool) -> anyhow::Result<()> {
-    let (file, text) = read_traj(&args.file)?;
-    let limits = limits_from(&args.limits, file.n_joints())?;
-    check_file(&file, &text, &args.file, &limits)?;
+    let target = DaemonInfo::ask(daemon)?.target(&args.limits)?;
+    let file = load_traj(&args.file, &target)?;
     let id = args.id.unwrap_or_else(new_trajectory_id);
     let flags = if args.queue {
         UPLOAD_FLAG_QUEUE
@@ -559,31 +688,37 @@ fn upload_command(args: &UploadArgs, daemon: &mut Daemon, json: bool) -> anyhow:
     } else {
         0
     };
-    let response = daemon.upload(&file, id, flags)?;
+    let mut response = daemon.upload(&file, id, flags)?;
     // With a flag the daemon starts, queues or splices it itself.
-    let mut started = flags != 0;
-    if args.start {
+    let started = flags != 0 || args.start;
+    let text = if args.start {
         let mut request = ClientRequest::new(RequestKind::Start, 0, 0);
         request.trajectory_id = id;
-        daemon.call_accepted(request)?;
-        started = true;
-    }
+        // The commit's message says how to start it; after the start, the start's answer is
+        // the one that tells what happened.
+        response = daemon.call_accepted(request)?;
+        format!(
+            "uploaded and started trajectory {id} ({} points){}",
+            file.points.len(),
+            suffix(response.message())
+        )
+    } else if flags != 0 {
+        format!(
+            "uploaded trajectory {id} ({} points){}",
+            file.points.len(),
+            suffix(response.message())
+        )
+    } else {
+        format!(
+            "uploaded trajectory {id} ({} points); run it with `tdcim-client start --id {id}`",
+            file.points.len()
+        )
+    };
     report(
         json,
         json!({"accepted": true, "trajectory_id": id, "points": file.points.len(),
                "started": started, "message": response.message()}),
-        &format!(
-            "uploaded trajectory {id} ({} points){}: {}",
-            file.points.len(),
-            if args.queue || args.splice {
-                ""
-            } else if started {
-                ", started"
-            } else {
-                "; run it with `tdcim-client start`"
-            },
-            response.message()
-        ),
+        &text,
     );
     Ok(())
 }
@@ -612,11 +747,6 @@ fn set_params_request(args: &SetParamsArgs) -> anyhow::Result<ClientRequest> {
                     )));
                 }
                 _ => n_joints = Some(values.len()),
-            }
-            if let Some(bad) = values.iter().find(|value| !value.is_finite()) {
-                return Err(fail_rejected(format!(
-                    "--{name}: {bad} is not a finite number"
-                )));
             }
         }
     }
@@ -754,7 +884,7 @@ fn gen_command(args: &GenArgs, json: bool) -> anyhow::Result<()> {
                 ),
             );
         }
-        None => print!(
+        None => tdcim_client::out!(
             "{}",
             file.to_text(if json { Format::Json } else { Format::Csv })
         ),
@@ -762,64 +892,122 @@ fn gen_command(args: &GenArgs, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Most points of a stream file sent with `--rate` (it is interpolated as a whole, so it is
+/// read whole: 100 000 points are 100 s at 1 kHz).
+const STREAM_FILE_MAX_POINTS: usize = 100_000;
+
 fn stream_command(args: &StreamArgs, daemon: &mut Daemon, json: bool) -> anyhow::Result<()> {
+    let info = DaemonInfo::ask(daemon)?;
+    let limit_args = LimitArgs {
+        max_velocity: None,
+        max_acceleration: None,
+        joints: args.joints.clone(),
+    };
+    let target = info.target(&limit_args)?;
+    let n_joints = target.joints.len() as u16;
     let mut n_sent = 0u64;
     let started = Instant::now();
     let mut send = |daemon: &mut Daemon, point: &trajfile::FilePoint| -> anyhow::Result<()> {
-        let mut request = ClientRequest::new(RequestKind::StreamSetpoint, 0, point.q.len() as u16);
+        let mut request = ClientRequest::new(RequestKind::StreamSetpoint, 0, n_joints);
         request.n_points = 1;
         request.points[0] = channel::to_traj_point(point);
         daemon.call_accepted(request)?;
         n_sent += 1;
         Ok(())
     };
-    if args.source == "-" {
-        // Live: each line is sent as soon as it is read (rate-limited by --rate).
-        let stdin = std::io::stdin();
-        let mut lines = stdin.lock().lines();
-        let header = lines
-            .next()
-            .transpose()?
-            .ok_or_else(|| fail_rejected("stdin is empty; expected a header `t,<joints>`"))?;
-        let min_gap = args
-            .rate
-            .map(|rate| Duration::from_secs_f64(1.0 / rate.max(1e-3)));
-        let mut last_sent: Option<Instant> = None;
-        for (idx, line) in lines.enumerate() {
-            let line = line?;
-            if line.trim().is_empty() {
-                continue;
-            }
-            let one =
-                TrajFile::parse(&format!("{header}\n{line}\n"), Format::Csv).map_err(|error| {
-                    fail_rejected(format!("stdin line {}: {}", idx + 2, error.message))
-                })?;
-            if let (Some(gap), Some(last)) = (min_gap, last_sent) {
-                let due = last + gap;
-                let now = Instant::now();
-                if due > now {
-                    std::thread::sleep(due - now);
-                }
-            }
-            send(daemon, &one.points[0])?;
-            last_sent = Some(Instant::now());
-        }
+    let source_name = if args.source == "-" {
+        "stdin".to_string()
     } else {
-        let path = PathBuf::from(&args.source);
-        let (file, text) = read_traj(&path)?;
-        check_file(&file, &text, &path, &Limits::UNLIMITED)?;
-        let points = match args.rate {
-            None => file.points.clone(),
-            Some(rate) => resample(&file, rate)?,
-        };
-        let t0 = points.first().map_or(0.0, |point| point.t);
-        for point in &points {
-            let due = started + Duration::from_secs_f64((point.t - t0).max(0.0));
-            let now = Instant::now();
-            if due > now {
-                std::thread::sleep(due - now);
+        args.source.clone()
+    };
+    let in_source = |failure: exit::Failure| exit::Failure {
+        code: failure.code,
+        message: format!("{source_name}: {}", failure.message),
+    };
+    match (args.source.as_str(), args.rate) {
+        (_, Some(rate)) if args.source != "-" => {
+            // Resampled through the file's spline: the file is checked whole, as an upload.
+            let mut file_target = target.clone();
+            file_target.max_points = STREAM_FILE_MAX_POINTS;
+            let file = load_traj(Path::new(&args.source), &file_target)?;
+            let mut stream = trajfile::SetpointStream::from_target(&target);
+            let mut result = Ok(());
+            resample(&file, rate, |point| {
+                if result.is_err() {
+                    return;
+                }
+                result = stream
+                    .accept(&point)
+                    .map_err(|message| {
+                        fail_rejected(format!(
+                            "{source_name}: resampled at t = {} s: {message}",
+                            point.t
+                        ))
+                    })
+                    .and_then(|()| {
+                        let due = started
+                            + Duration::from_secs_f64((point.t - file.points[0].t).max(0.0));
+                        let now = Instant::now();
+                        if due > now {
+                            std::thread::sleep(due - now);
+                        }
+                        send(daemon, &point)
+                    });
+            })?;
+            result?;
+        }
+        _ => {
+            // Line by line, each sent as soon as it is read and checked (a file at its own
+            // times, stdin as it comes, rate-limited by --rate).
+            let reader: Box<dyn std::io::BufRead> = if args.source == "-" {
+                Box::new(std::io::stdin().lock())
+            } else {
+                let file = std::fs::File::open(&args.source)
+                    .with_context(|| format!("cannot read {}", args.source))?;
+                Box::new(std::io::BufReader::new(file))
+            };
+            let from_file = args.source != "-";
+            let mut lines = input::BoundedLines::new(reader);
+            let mut stream = None;
+            let min_gap = args.rate.map(|rate| Duration::from_secs_f64(1.0 / rate));
+            let mut last_sent: Option<Instant> = None;
+            let mut t0: Option<f64> = None;
+            while let Some((line_no, line)) = lines.next_line().map_err(in_source)? {
+                let trimmed = line.trim();
+                if trimmed.is_empty() || trimmed.starts_with('#') {
+                    continue;
+                }
+                let Some(stream) = stream.as_mut() else {
+                    stream = Some(
+                        trajfile::SetpointStream::new(line_no, &line, &target)
+                            .map_err(in_source)?,
+                    );
+                    continue;
+                };
+                let point = stream.point(line_no, &line).map_err(in_source)?;
+                let due = if from_file && min_gap.is_none() {
+                    let t0 = *t0.get_or_insert(point.t);
+                    Some(started + Duration::from_secs_f64((point.t - t0).max(0.0)))
+                } else {
+                    match (min_gap, last_sent) {
+                        (Some(gap), Some(last)) => Some(last + gap),
+                        _ => None,
+                    }
+                };
+                if let Some(due) = due {
+                    let now = Instant::now();
+                    if due > now {
+                        std::thread::sleep(due - now);
+                    }
+                }
+                send(daemon, &point)?;
+                last_sent = Some(Instant::now());
             }
-            send(daemon, point)?;
+            if stream.is_none() {
+                return Err(fail_rejected(format!(
+                    "{source_name} is empty; expected a header `t,<joints>`"
+                )));
+            }
         }
     }
     report(
@@ -833,8 +1021,13 @@ fn stream_command(args: &StreamArgs, daemon: &mut Daemon, json: bool) -> anyhow:
     Ok(())
 }
 
-/// The file's spline sampled at `rate_hz`.
-fn resample(file: &TrajFile, rate_hz: f64) -> anyhow::Result<Vec<trajfile::FilePoint>> {
+/// Samples the file's spline at `rate_hz`, one point at a time (nothing is collected, so a
+/// long file at a high rate costs no memory).
+fn resample(
+    file: &TrajFile,
+    rate_hz: f64,
+    mut each: impl FnMut(trajfile::FilePoint),
+) -> anyhow::Result<()> {
     if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= 10_000.0) {
         return Err(fail_rejected(format!(
             "--rate {rate_hz}: expected 0 < rate <= 10000 Hz"
@@ -853,19 +1046,18 @@ fn resample(file: &TrajFile, rate_hz: f64) -> anyhow::Result<Vec<trajfile::FileP
             &Start::Unchecked,
         )
         .map_err(|reject| fail_rejected(reject.named(&file.joints).to_string()))?;
-    let n_steps = (spline.duration_s() * rate_hz).ceil() as usize;
+    let n_steps = (spline.duration_s() * rate_hz).ceil() as u64;
     let mut sample = ReferenceSample::ZERO;
-    Ok((0..=n_steps)
-        .map(|step| {
-            let t = (spline.start_t_s() + step as f64 / rate_hz).min(spline.end_t_s());
-            spline.sample(t, &mut sample);
-            trajfile::FilePoint {
-                t,
-                q: sample.q_rad[..n_joints].to_vec(),
-                qd: Some(sample.qd_rad_s[..n_joints].to_vec()),
-            }
-        })
-        .collect())
+    for step in 0..=n_steps {
+        let t = (spline.start_t_s() + step as f64 / rate_hz).min(spline.end_t_s());
+        spline.sample(t, &mut sample);
+        each(trajfile::FilePoint {
+            t,
+            q: sample.q_rad[..n_joints].to_vec(),
+            qd: Some(sample.qd_rad_s[..n_joints].to_vec()),
+        });
+    }
+    Ok(())
 }
 
 fn plot_command(args: &PlotArgs, json: bool) -> anyhow::Result<()> {

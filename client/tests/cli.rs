@@ -36,6 +36,35 @@ fn unique_instance(test: &str) -> String {
     format!("clt{}-{test}", std::process::id())
 }
 
+/// Waits until the daemon of `instance` answers `status` (its own readiness, not a time):
+/// first its log's "Init -> Ready", then one `status` per 100 ms while it says "no tdcimd
+/// serves" (exit 3). A daemon that exits, or 60 s without an answer, fails the test.
+fn wait_for_status(instance: &str, daemon: &mut ChildGuard) {
+    let logged = tdcim_tests::wait_until(Duration::from_secs(60), || {
+        daemon.stderr().contains("Init -> Ready") || !daemon.is_running()
+    });
+    assert!(
+        logged && daemon.is_running(),
+        "daemon not ready: {}",
+        daemon.stderr()
+    );
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let output = run(&["status", "--instance", instance, "--json"]);
+        match output.status.code() {
+            Some(0) => return,
+            Some(3) if Instant::now() < deadline && daemon.is_running() => {
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            _ => panic!(
+                "daemon does not answer status: {}\ndaemon: {}",
+                stderr(&output),
+                daemon.stderr()
+            ),
+        }
+    }
+}
+
 #[test]
 fn local_reject_matrix_exits_2_with_the_precise_message() {
     let dir = TempDir::new("client-reject");
@@ -62,7 +91,7 @@ fn local_reject_matrix_exits_2_with_the_precise_message() {
     ];
     for (text, extra, want) in cases {
         let file = write(dir.path(), "traj.csv", text);
-        let mut args = vec!["check", file.as_str()];
+        let mut args = vec!["check", file.as_str(), "--joints", "shoulder,elbow"];
         args.extend_from_slice(extra);
         let output = run(&args);
         assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
@@ -76,7 +105,7 @@ fn local_reject_matrix_exits_2_with_the_precise_message() {
 fn parse_errors_name_line_and_column() {
     let dir = TempDir::new("client-parse");
     let csv = write(dir.path(), "bad.csv", "t,a,b\n0,1,2\n0.5,1,oops\n");
-    let output = run(&["check", &csv]);
+    let output = run(&["check", &csv, "--joints", "a,b"]);
     assert_eq!(output.status.code(), Some(2));
     assert!(
         stderr(&output).contains("bad.csv: line 3, column 7: `oops` is not a number"),
@@ -88,7 +117,7 @@ fn parse_errors_name_line_and_column() {
         "bad.json",
         "{\"joints\": [\"a\"],\n \"points\": [\n  {\"t\": 0, \"q\": [1, 2]}\n ]}\n",
     );
-    let output = run(&["check", &json, "--json"]);
+    let output = run(&["check", &json, "--json", "--joints", "a"]);
     assert_eq!(output.status.code(), Some(2));
     let answer: serde_json::Value =
         serde_json::from_slice(&output.stdout).expect("JSON error object");
@@ -121,12 +150,26 @@ fn generated_circle_checks_and_round_trips_as_json() {
     assert!(output.status.success(), "{}", stderr(&output));
     let answer: serde_json::Value = serde_json::from_slice(&output.stdout).expect("json");
     assert_eq!(answer["points"], 401);
-    let output = run(&["check", &out_text, "--max-velocity", "0.2"]);
+    let joints = ["--joints", "shoulder,elbow"];
+    let output = run(&[&["check", &out_text, "--max-velocity", "0.2"][..], &joints].concat());
     assert!(output.status.success(), "{}", stderr(&output));
     // The elbow peaks near 0.1 rad/s: a 0.05 rad/s limit refuses it between knots.
-    let output = run(&["check", &out_text, "--max-velocity", "0.05"]);
+    let output = run(&[&["check", &out_text, "--max-velocity", "0.05"][..], &joints].concat());
     assert_eq!(output.status.code(), Some(2));
     assert!(stderr(&output).contains("velocity"), "{}", stderr(&output));
+}
+
+/// The status an in-test server reports: joints `shoulder`, `elbow`, no limits, 8192 points.
+fn test_status() -> StatusReport {
+    let mut status = StatusReport::zeroed();
+    assert!(status.set_joint_name(0, "shoulder"));
+    assert!(status.set_joint_name(1, "elbow"));
+    status.max_trajectory_points = 8192;
+    status.position_min_rad = [f64::NEG_INFINITY; MAX_JOINTS];
+    status.position_max_rad = [f64::INFINITY; MAX_JOINTS];
+    status.velocity_limit_rad_s = [f64::INFINITY; MAX_JOINTS];
+    status.acceleration_limit_rad_s2 = [f64::INFINITY; MAX_JOINTS];
+    status
 }
 
 /// An in-test command server: accepts everything, counts upload requests, answers rejects for
@@ -179,6 +222,8 @@ fn serve_commands(instance: &str, stop: Arc<AtomicBool>) -> std::thread::JoinHan
                         &error.to_string(),
                     ),
                 };
+                let mut response = response;
+                response.status = test_status();
                 active.send_copy(response).expect("answer");
             }
             std::thread::sleep(Duration::from_micros(200));
@@ -221,8 +266,12 @@ fn upload_is_chunked_and_daemon_rejections_exit_2() {
     );
     stop.store(true, Ordering::Relaxed);
     let kinds = server.join().expect("server thread");
-    // 401 points: begin, ceil(401 / 64) = 7 chunks, commit; then the start.
-    let mut want = vec![RequestKind::UploadBegin.as_u32()];
+    // The status (joint names, limits, capacity), then 401 points: begin, ceil(401 / 64) = 7
+    // chunks, commit; then the start.
+    let mut want = vec![
+        RequestKind::Status.as_u32(),
+        RequestKind::UploadBegin.as_u32(),
+    ];
     want.extend([RequestKind::UploadChunk.as_u32(); 7]);
     want.push(RequestKind::UploadCommit.as_u32());
     want.push(RequestKind::Start.as_u32());
@@ -454,12 +503,7 @@ fn ten_second_recording_of_the_real_daemon_holds_every_cycle() {
         &["--config", &config, "--instance", &instance],
         dir.path(),
     );
-    let ready = tdcim_tests::wait_until(Duration::from_secs(20), || {
-        run(&["status", "--instance", &instance, "--json"])
-            .status
-            .success()
-    });
-    assert!(ready, "daemon not answering: {}", daemon.stderr());
+    wait_for_status(&instance, &mut daemon);
     let out = dir.path().join("run.csv");
     let out_text = out.display().to_string();
     let output = run(&[
@@ -520,12 +564,10 @@ fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
         &["--config", &config, "--instance", &instance],
         dir.path(),
     );
-    // Progress is read from the daemon's log: every client process is a new control-channel
-    // client, and polling with many in quick succession exhausts iceoryx2's connection slots.
-    let ready = tdcim_tests::wait_until(Duration::from_secs(20), || {
-        daemon.stderr().contains("Init -> Ready")
-    });
-    assert!(ready, "daemon not ready: {}", daemon.stderr());
+    // Ready means the daemon answers a status request (its log's "Init -> Ready" may come
+    // before its control service exists). Later progress is read from the daemon's log: every
+    // client process is a new control-channel client.
+    wait_for_status(&instance, &mut daemon);
     let circle = dir.path().join("circle.csv").display().to_string();
     assert!(run(&["gen", "circle", "--out", &circle]).status.success());
     let upload = |id: &str, flag: &str| -> serde_json::Value {

@@ -1,0 +1,12 @@
+//! The tdcim-client library: everything that reads operator input, shared by the
+//! `tdcim-client` binary, its tests and fuzzing — trajectory files (CSV/JSON) mapped by the
+//! daemon's joint names and checked exactly as an upload is, streamed setpoints, bounded
+//! reading, numeric option parsing, the generators, exit codes and panic-free output.
+#![forbid(unsafe_code)]
+
+pub mod exit;
+pub mod generate;
+pub mod input;
+pub mod options;
+pub mod output;
+pub mod trajfile;
