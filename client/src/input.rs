@@ -245,19 +245,23 @@ mod tests {
     fn bom_is_stripped_and_binary_is_refused_with_a_position() {
         assert_eq!(decode_text(b"\xEF\xBB\xBFt,a\n"), Ok("t,a\n"));
         assert_eq!(
-            decode_text(b"t,a\n0,1\n1,\xFF\n").unwrap_err().to_string(),
+            decode_text(b"t,a\n0,1\n1,\xFF\n")
+                .expect_err("refused")
+                .to_string(),
             "line 3, column 3: byte 0xFF is not UTF-8 text (binary data?); expected a CSV or \
              JSON text file"
         );
         assert_eq!(
-            decode_text(b"t,a\n0,\x001\n").unwrap_err().to_string(),
+            decode_text(b"t,a\n0,\x001\n")
+                .expect_err("refused")
+                .to_string(),
             "line 2, column 3: control character U+0000 (binary data?); expected a CSV or JSON \
              text file"
         );
         // A BOM anywhere but at the start is a visible error, not an invisible one.
         assert_eq!(
             decode_text("t,a\n\u{FEFF}0,1\n".as_bytes())
-                .unwrap_err()
+                .expect_err("refused")
                 .to_string(),
             "line 2, column 1: byte order mark (U+FEFF) inside the text; only one at the very \
              start is allowed"

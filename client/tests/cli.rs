@@ -356,8 +356,24 @@ fn record_to_mcap_reads_back_every_cycle_and_reports_gaps() {
     }
     let output = output.expect("record ran");
     publisher.join().expect("publisher");
-    assert!(output.status.success(), "{}", stderr(&output));
-    let summary: serde_json::Value = serde_json::from_slice(&output.stdout).expect("json");
+    // Lost cycles make the recording a failure that says how many (the file keeps the rest).
+    assert_eq!(output.status.code(), Some(1), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains(&format!(
+            "record: 2 cycles were lost in 1 gaps before reaching this recorder; {out_text} is \
+             incomplete (2498 frames)"
+        )),
+        "{}",
+        stderr(&output)
+    );
+    // The summary, then the error object.
+    let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
+    let mut lines = stdout.lines();
+    let summary: serde_json::Value =
+        serde_json::from_str(lines.next().unwrap_or_default()).expect("json");
+    let error: serde_json::Value =
+        serde_json::from_str(lines.next().unwrap_or_default()).expect("json error");
+    assert_eq!(error["exit_code"], 1);
     assert_eq!(summary["frames"], 2498);
     assert_eq!(summary["missing_cycles"], 2);
     assert_eq!(summary["gaps"], 1);
@@ -631,4 +647,160 @@ fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
     assert_eq!(status["state"], "ready", "{status}");
     daemon.signal(nix::sys::signal::Signal::SIGTERM);
     assert!(daemon.wait_timeout(Duration::from_secs(10)).is_some());
+}
+
+#[test]
+fn unbounded_and_meaningless_inputs_are_refused_with_the_bound() {
+    let output = run(&["gen", "hold", "--q", "0", "--duration", "1e9"]);
+    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains("gives 100000000001 points, at most 1000000"),
+        "{}",
+        stderr(&output)
+    );
+    for (option, value) in [
+        ("--max-velocity", "nan"),
+        ("--max-velocity", "inf"),
+        ("--max-acceleration", "-1"),
+    ] {
+        let output = run(&[
+            "check",
+            "x.csv",
+            "--joints",
+            "a",
+            &format!("{option}={value}"),
+        ]);
+        assert_eq!(output.status.code(), Some(2), "{option} {value}");
+        assert!(stderr(&output).contains(option), "{}", stderr(&output));
+    }
+    let dir = TempDir::new("client-bounds");
+    // A BOM is stripped; binary is refused with its position; a huge token is cut.
+    let bom = write(dir.path(), "bom.csv", "\u{FEFF}t,a\n0,0\n1,0.1\n");
+    let output = run(&["check", &bom, "--joints", "a"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let binary = dir.path().join("bin.csv");
+    std::fs::write(&binary, b"t,a\n0,0\n\x7fELF\x00\x01").expect("write");
+    let output = client()
+        .args(["check", "--joints", "a"])
+        .arg(&binary)
+        .output()
+        .expect("check");
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains("bin.csv: line 3, column 1: control character U+007F"),
+        "{}",
+        stderr(&output)
+    );
+    let token = "9".repeat(1_000_000) + "x";
+    let long = write(dir.path(), "long.csv", &format!("t,a\n0,{token}\n1,0\n"));
+    let output = run(&["check", &long, "--joints", "a"]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(stderr(&output).len() < 300, "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains(&format!("`{}…` is not a number", "9".repeat(40))),
+        "{}",
+        stderr(&output)
+    );
+    // One row, or more than the capacity: what upload refuses, check refuses.
+    let one = write(dir.path(), "one.csv", "t,a\n0,0\n");
+    let output = run(&["check", &one, "--joints", "a"]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(stderr(&output).contains("1 point; a trajectory needs at least 2"));
+    let output = run(&["check", "/dev/zero", "--joints", "a", "--max-points", "10"]);
+    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains("/dev/zero: larger than 86016 bytes, the bound for 10 points"),
+        "{}",
+        stderr(&output)
+    );
+    // Without --joints and without a daemon, check says what it needs.
+    let output = run(&["check", &bom, "--instance", &unique_instance("nocheck")]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains("give them with --joints a,b (offline), or start tdcimd"),
+        "{}",
+        stderr(&output)
+    );
+}
+
+#[test]
+fn upload_maps_columns_by_the_daemons_names_and_refuses_unknown_ones() {
+    let dir = TempDir::new("client-names");
+    let instance = unique_instance("names");
+    let stop = Arc::new(AtomicBool::new(false));
+    let server = serve_commands(&instance, stop.clone());
+    let swapped = write(
+        dir.path(),
+        "swapped.csv",
+        "t,elbow,shoulder\n0,0.1,0.2\n1,0.3,0.4\n",
+    );
+    let output = run(&["upload", &swapped, "--instance", &instance, "--id", "5"]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    let foo = write(dir.path(), "foo.csv", "t,foo,bar\n0,0,0\n1,0,0\n");
+    let output = run(&["upload", &foo, "--instance", &instance]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        stderr(&output).contains(
+            "foo.csv: line 1: unknown joints `foo`, `bar`, missing joints `shoulder`, `elbow`; \
+             the daemon drives shoulder, elbow"
+        ),
+        "{}",
+        stderr(&output)
+    );
+    // check asks the running daemon for the names.
+    let output = run(&["check", &swapped, "--instance", &instance]);
+    assert!(output.status.success(), "{}", stderr(&output));
+    // A closed stdout: the status was fetched, the report cannot be written; no panic (134).
+    let (read_end, write_end) = nix::unistd::pipe().expect("pipe");
+    drop(read_end);
+    let output = client()
+        .args(["status", "--instance", &instance])
+        .stdout(std::process::Stdio::from(write_end))
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .expect("status");
+    assert_eq!(output.status.code(), Some(0), "{}", stderr(&output));
+    assert_eq!(stderr(&output), "");
+    stop.store(true, Ordering::Relaxed);
+    let kinds = server.join().expect("server thread");
+    // The first upload: status, begin, one chunk, commit; the refused one only asked status.
+    assert_eq!(
+        kinds[..4],
+        [
+            RequestKind::Status.as_u32(),
+            RequestKind::UploadBegin.as_u32(),
+            RequestKind::UploadChunk.as_u32(),
+            RequestKind::UploadCommit.as_u32()
+        ]
+    );
+    assert_eq!(kinds[4], RequestKind::Status.as_u32());
+}
+
+#[test]
+fn a_daemon_with_no_free_client_slot_is_busy_not_absent() {
+    let instance = unique_instance("busy");
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .expect("node");
+    let name = service_name(&instance, CONTROL_SERVICE).expect("name");
+    let service = node
+        .service_builder(&name.as_str().try_into().expect("service name"))
+        .request_response::<ClientRequest, ClientResponse>()
+        .max_servers(1)
+        .max_clients(1)
+        .create()
+        .expect("service");
+    let _server = service.server_builder().create().expect("server");
+    let _taken = service
+        .client_builder()
+        .create()
+        .expect("the only client slot");
+    let output = run(&["status", "--instance", &instance]);
+    assert_eq!(output.status.code(), Some(1), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains("is busy: all 1 client slots are taken"),
+        "{}",
+        stderr(&output)
+    );
 }
