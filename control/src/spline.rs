@@ -61,6 +61,10 @@ pub const DENSE_CHECK_MIN_CELLS: usize = 64;
 /// checked at a coarser grid; with at most 4 extremes per quintic that still brackets them).
 pub const DENSE_CHECK_MAX_CELLS: usize = 1_000_000;
 
+/// Largest knot time magnitude (s). Beyond it a 1 kHz clock cannot resolve the trajectory's
+/// time (at 1e6 s one ulp is 1.2e-10 s; at 1e15 s it is 0.125 s and the reference would step).
+pub const MAX_KNOT_TIME_S: f64 = 1e6;
+
 /// One knot of a joint-space trajectory.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Knot {
@@ -259,6 +263,28 @@ pub enum TrajectoryReject {
         /// Which number.
         quantity: Quantity,
     },
+    /// A knot time outside `±MAX_KNOT_TIME_S`.
+    TimeOutOfRange {
+        /// Point index.
+        point: usize,
+        /// Its time (s).
+        t_s: f64,
+        /// The bound (s).
+        limit_s: f64,
+    },
+    /// The interpolated curve (its polynomial coefficients, or a value of the quantity between
+    /// or at the knots) is not finite although every input number is: an overflow from
+    /// extreme values or time steps.
+    CurveNotFinite {
+        /// Point index (start of the segment).
+        point: usize,
+        /// Joint index.
+        joint: usize,
+        /// The quantity that is not finite.
+        quantity: Quantity,
+        /// Where.
+        location: Location,
+    },
     /// Time does not increase strictly.
     TimeNotIncreasing {
         /// Point index.
@@ -332,6 +358,8 @@ impl TrajectoryReject {
     pub fn point(&self) -> Option<usize> {
         match *self {
             TrajectoryReject::NotFinite { point, .. }
+            | TrajectoryReject::TimeOutOfRange { point, .. }
+            | TrajectoryReject::CurveNotFinite { point, .. }
             | TrajectoryReject::TimeNotIncreasing { point, .. }
             | TrajectoryReject::BelowLimit { point, .. }
             | TrajectoryReject::AboveLimit { point, .. } => Some(point),
@@ -373,6 +401,30 @@ impl TrajectoryReject {
                     quantity.name()
                 ),
             },
+            TrajectoryReject::TimeOutOfRange {
+                point,
+                t_s,
+                limit_s,
+            } => write!(
+                f,
+                "point {point}: time {t_s:e} s is outside -{limit_s:e} ..= {limit_s:e} s (a \
+                 1 kHz clock cannot resolve it)"
+            ),
+            TrajectoryReject::CurveNotFinite {
+                point,
+                joint,
+                quantity,
+                location,
+            } => {
+                write!(
+                    f,
+                    "point {point}, joint {}: the interpolated {} is not a finite number",
+                    joint_name(joint),
+                    quantity.name()
+                )?;
+                write_location(f, point, location)?;
+                f.write_str(" (values or time steps too extreme)")
+            }
             TrajectoryReject::TimeNotIncreasing {
                 point,
                 t_s,
@@ -590,6 +642,34 @@ impl Segment {
                 6.0 * delta - 3.0 * (v1h + v0h) + 0.5 * (a1h2 - a0h2),
             ],
             h_s,
+        }
+    }
+
+    /// Every coefficient and the duration finite (the duration also > 0), else
+    /// [`TrajectoryReject::CurveNotFinite`] for the lowest order affected.
+    fn check_finite(&self, segment_idx: usize, joint: usize) -> Result<(), TrajectoryReject> {
+        let order = if !(self.h_s.is_finite() && self.h_s > 0.0) {
+            Some(0)
+        } else {
+            (0..4).find(|&order| {
+                self.derivative_tau(order)
+                    .iter()
+                    .any(|coefficient| !coefficient.is_finite())
+            })
+        };
+        match order {
+            None => Ok(()),
+            Some(order) => Err(TrajectoryReject::CurveNotFinite {
+                point: segment_idx,
+                joint,
+                quantity: [
+                    Quantity::Position,
+                    Quantity::Velocity,
+                    Quantity::Acceleration,
+                    Quantity::Jerk,
+                ][order],
+                location: Location::AtPoint,
+            }),
         }
     }
 
@@ -812,6 +892,35 @@ impl JointSpline {
             }
             duration_s *= 1.1;
         }
+        // The stop itself must be finite everywhere (a huge state or duration can overflow).
+        for joint in 0..n {
+            let segment = self.segment(0, joint);
+            let verdict = segment.check_finite(0, joint).and_then(|()| {
+                for (order, quantity) in [
+                    (0, Quantity::Position),
+                    (1, Quantity::Velocity),
+                    (2, Quantity::Acceleration),
+                    (3, Quantity::Jerk),
+                ] {
+                    let (tau, value) = extreme(&segment, order, Extreme::MaxAbs);
+                    if !value.is_finite() {
+                        return Err(TrajectoryReject::CurveNotFinite {
+                            point: 0,
+                            joint,
+                            quantity,
+                            location: Location::AfterPoint {
+                                t_s: tau * duration_s,
+                            },
+                        });
+                    }
+                }
+                Ok(())
+            });
+            if let Err(reject) = verdict {
+                self.n_points = 0;
+                return Err(reject);
+            }
+        }
         Ok(duration_s)
     }
 
@@ -960,6 +1069,13 @@ impl JointSpline {
                     point,
                     joint: None,
                     quantity: Quantity::Time,
+                });
+            }
+            if knot.t_s.abs() > MAX_KNOT_TIME_S {
+                return Err(TrajectoryReject::TimeOutOfRange {
+                    point,
+                    t_s: knot.t_s,
+                    limit_s: MAX_KNOT_TIME_S,
                 });
             }
             for (quantity, values) in [
@@ -1182,6 +1298,7 @@ impl JointSpline {
         for segment_idx in 0..self.n_points - 1 {
             for joint in 0..n {
                 let segment = self.segment(segment_idx, joint);
+                segment.check_finite(segment_idx, joint)?;
                 let locate = |tau: f64| -> (usize, Location) {
                     if tau <= 0.0 {
                         (segment_idx, Location::AtPoint)
@@ -1192,6 +1309,25 @@ impl JointSpline {
                         (segment_idx, Location::AfterPoint { t_s })
                     }
                 };
+                // Every quantity must be finite on the whole segment, limited or not (a
+                // comparison with a NaN is false: it would pass every limit).
+                for (order, quantity) in [
+                    (0, Quantity::Position),
+                    (1, Quantity::Velocity),
+                    (2, Quantity::Acceleration),
+                    (3, Quantity::Jerk),
+                ] {
+                    let (tau, value) = extreme(&segment, order, Extreme::MaxAbs);
+                    if !value.is_finite() {
+                        let (point, location) = locate(tau);
+                        return Err(TrajectoryReject::CurveNotFinite {
+                            point,
+                            joint,
+                            quantity,
+                            location,
+                        });
+                    }
+                }
                 // Position: both bounds.
                 let (tau_min, value_min) = extreme(&segment, 0, Extreme::Min);
                 if value_min < limits.q_min_rad[joint] {
@@ -1293,10 +1429,16 @@ fn extreme(segment: &Segment, order: usize, kind: Extreme) -> (f64, f64) {
     let value_at = |tau: f64| segment.eval(order, tau);
     let slope_c = segment.derivative_tau(order + 1);
     let slope_at = |tau: f64| horner(&slope_c, tau);
-    let score = |value: f64| match kind {
-        Extreme::Min => -value,
-        Extreme::Max => value,
-        Extreme::MaxAbs => value.abs(),
+    // A non-finite value is the worst of all (NaN would otherwise never be picked).
+    let score = |value: f64| {
+        if !value.is_finite() {
+            return f64::INFINITY;
+        }
+        match kind {
+            Extreme::Min => -value,
+            Extreme::Max => value,
+            Extreme::MaxAbs => value.abs(),
+        }
     };
     let mut best = (0.0, value_at(0.0));
     let consider = |tau: f64, best: &mut (f64, f64)| {
@@ -1510,6 +1652,96 @@ mod tests {
                 reject.named(&NAMES).to_string()
             }
         }
+    }
+
+    /// Soft limits as the daemon sets them (position and velocity; acceleration and jerk
+    /// unlimited, the defaults of a joint).
+    fn daemon_limits() -> Limits {
+        let mut limits = Limits::UNLIMITED;
+        limits.q_min_rad[..2].copy_from_slice(&[-3.0, -3.0]);
+        limits.q_max_rad[..2].copy_from_slice(&[3.0, 3.0]);
+        limits.qd_max_rad_s[..2].copy_from_slice(&[2.0, 2.0]);
+        limits
+    }
+
+    /// Finite knots whose curve overflows: every number and every knot value passes the
+    /// limits, and main accepted them (a NaN compares false with every limit). The RT loop
+    /// then sampled NaN references.
+    #[test]
+    fn finite_knots_with_an_overflowing_curve_are_refused() {
+        let at_rest = Start::AtRest {
+            q_rad: joints(&[0.0, 0.0]),
+        };
+        // A huge but finite knot acceleration: a h^2 overflows, the quintic's coefficients
+        // are inf - inf = NaN inside both segments, finite at the knots.
+        let mut huge_qdd = [
+            Knot::new(0.0, joints(&[0.0, 0.0])),
+            Knot::new(1.0, joints(&[0.1, 0.0])),
+            Knot::new(2.0, joints(&[0.2, 0.0])),
+        ];
+        huge_qdd[1].qdd_rad_s2 = Some(joints(&[0.0, 1e308]));
+        assert_eq!(
+            reject_text(
+                &huge_qdd,
+                8,
+                &daemon_limits(),
+                options(Interpolation::Quintic, 2),
+                at_rest,
+            ),
+            "point 0, joint elbow: the interpolated velocity is not a finite number \
+             (values or time steps too extreme)"
+        );
+        // A time step of 1e-320 s: h^2 underflows to 0 and the acceleration is 0/0.
+        let tiny_step = [
+            Knot::new(0.0, joints(&[0.0, 0.0])),
+            Knot::new(1e-320, joints(&[0.0, 0.0])),
+            Knot::new(1.0, joints(&[0.5, 0.0])),
+        ];
+        assert_eq!(
+            reject_text(
+                &tiny_step,
+                8,
+                &daemon_limits(),
+                options(Interpolation::CubicAtRest, 2),
+                at_rest,
+            ),
+            "point 0, joint shoulder: the interpolated acceleration is not a finite number \
+             (values or time steps too extreme)"
+        );
+        // Times a 1 kHz clock cannot resolve (one ulp of 1e15 s is 0.125 s).
+        let huge_time = [
+            Knot::new(1e15, joints(&[0.0, 0.0])),
+            Knot::new(1e15 + 1.0, joints(&[0.1, 0.0])),
+        ];
+        assert_eq!(
+            reject_text(
+                &huge_time,
+                8,
+                &daemon_limits(),
+                options(Interpolation::CubicAtRest, 2),
+                at_rest,
+            ),
+            "point 0: time 1e15 s is outside -1e6 ..= 1e6 s (a 1 kHz clock cannot resolve it)"
+        );
+    }
+
+    #[test]
+    fn a_stop_from_an_overflowing_state_is_refused_not_built() {
+        let mut spline = JointSpline::with_capacity(2, 2);
+        let mut state = ReferenceSample::ZERO;
+        state.qd_rad_s[0] = 1e307;
+        let mut limits = Limits::UNLIMITED;
+        limits.qdd_max_rad_s2[..2].copy_from_slice(&[20.0, 20.0]);
+        limits.jerk_max_rad_s3[..2].copy_from_slice(&[400.0, 400.0]);
+        let reject = spline.fill_stop(&state, &limits, 0.002);
+        assert!(
+            matches!(
+                reject,
+                Err(TrajectoryReject::CurveNotFinite { joint: 0, .. })
+            ),
+            "{reject:?}"
+        );
+        assert!(spline.is_empty());
     }
 
     fn p2p_knots() -> [Knot; 2] {
