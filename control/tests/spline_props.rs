@@ -28,14 +28,15 @@ fn joint_values(
     ]
 }
 
-fn knot() -> impl Strategy<
-    Value = (
-        f64,
-        [f64; N_JOINTS],
-        Option<[f64; N_JOINTS]>,
-        Option<[f64; N_JOINTS]>,
-    ),
-> {
+/// One raw knot: time step, positions, optional velocities, optional accelerations.
+type RawKnot = (
+    f64,
+    [f64; N_JOINTS],
+    Option<[f64; N_JOINTS]>,
+    Option<[f64; N_JOINTS]>,
+);
+
+fn knot() -> impl Strategy<Value = RawKnot> {
     (
         // Time step: from denormal to a day.
         prop_oneof![
