@@ -171,6 +171,128 @@ pub fn stable_interval(
     Some((inside, upper))
 }
 
+/// Why a joint's gains cannot give a stable error dynamics at the sample rate (see
+/// [`check_rate_bounds`]). `Display` gives the number and the bound.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RateBoundError {
+    /// `kd dt` is not in (0, 2): the discrete error dynamics has a pole on or outside the
+    /// unit circle (no damping at 0, a growing alternation beyond 2).
+    Kd {
+        /// Joint index.
+        joint_idx: usize,
+        /// The gain (1/s).
+        kd: f64,
+        /// The rate (Hz).
+        rate_hz: f64,
+    },
+    /// `kp dt^2` is not below `4 - 2 kd dt` (or `kp` is negative).
+    Kp {
+        /// Joint index.
+        joint_idx: usize,
+        /// The gain (1/s^2).
+        kp: f64,
+        /// The derivative gain (1/s).
+        kd: f64,
+        /// The rate (Hz).
+        rate_hz: f64,
+    },
+}
+
+impl RateBoundError {
+    /// The joint the error is about.
+    pub fn joint_idx(&self) -> usize {
+        match *self {
+            RateBoundError::Kd { joint_idx, .. } | RateBoundError::Kp { joint_idx, .. } => {
+                joint_idx
+            }
+        }
+    }
+
+    /// The configuration field (`kd` or `kp`).
+    pub fn field(&self) -> &'static str {
+        match self {
+            RateBoundError::Kd { .. } => "kd",
+            RateBoundError::Kp { .. } => "kp",
+        }
+    }
+}
+
+impl core::fmt::Display for RateBoundError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match *self {
+            RateBoundError::Kd { kd, rate_hz, .. } => {
+                let product = kd / rate_hz;
+                if product <= 0.0 {
+                    write!(
+                        f,
+                        "kd {kd} with {rate_hz} Hz: kd*dt = {product} must be > 0 (without \
+                         damping the error never decays and a stop never reaches rest)"
+                    )
+                } else {
+                    write!(
+                        f,
+                        "kd {kd} with {rate_hz} Hz: kd*dt = {product} exceeds 2.0 (the sampled \
+                         error dynamics is unstable; bound kd < {})",
+                        2.0 * rate_hz
+                    )
+                }
+            }
+            RateBoundError::Kp {
+                kp, kd, rate_hz, ..
+            } => {
+                let dt = 1.0 / rate_hz;
+                let bound = 4.0 - 2.0 * kd * dt;
+                write!(
+                    f,
+                    "kp {kp} with {rate_hz} Hz and kd {kd}: kp*dt^2 = {} exceeds 4 - 2*kd*dt = \
+                     {bound} (the sampled error dynamics is unstable; bound kp < {})",
+                    kp * dt * dt,
+                    bound / (dt * dt)
+                )
+            }
+        }
+    }
+}
+
+impl core::error::Error for RateBoundError {}
+
+/// The gain bounds of the sampled closed loop (derivation in `docs/safety.md`): with the
+/// inertia estimate exact, the error `e` of each joint under `u = qdd_des + kd e' + kp e`, the
+/// plant integrating semi-implicitly over the period `dt` with the torque held, obeys
+/// `x[k+1] = A x[k]`, `A = [[1 - kp dt^2, dt (1 - kd dt)], [-kp dt, 1 - kd dt]]` on
+/// `x = (e, e')`, whose characteristic polynomial is `z^2 - (2 - kd dt - kp dt^2) z + (1 - kd
+/// dt)`. Jury's conditions for both roots inside the unit circle: `0 < kd dt < 2`, `kp dt^2 >
+/// 0`, `kp dt^2 < 4 - 2 kd dt`. `kp = 0` is accepted (a pole at 1: the error stops, at rest,
+/// without returning); every other violation is refused.
+pub fn check_rate_bounds(config: &crate::ControllerConfig) -> Result<(), RateBoundError> {
+    let period_s = config.nominal_period.0 as f64 * 1e-9;
+    let rate_hz = 1.0 / period_s;
+    for (joint_idx, joint) in config.joints[..config.n_joints.min(crate::MAX_JOINTS)]
+        .iter()
+        .enumerate()
+    {
+        let kd_dt = joint.kd * period_s;
+        // Written so that NaN fails too.
+        if !(kd_dt > 0.0 && kd_dt < 2.0) {
+            return Err(RateBoundError::Kd {
+                joint_idx,
+                kd: joint.kd,
+                rate_hz,
+            });
+        }
+        let kp_dt2 = joint.kp * period_s * period_s;
+        if !(kp_dt2 >= 0.0 && kp_dt2 < 4.0 - 2.0 * kd_dt) {
+            return Err(RateBoundError::Kp {
+                joint_idx,
+                kp: joint.kp,
+                kd: joint.kd,
+                rate_hz,
+            });
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

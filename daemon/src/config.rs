@@ -531,6 +531,18 @@ impl DaemonConfig {
         if let Err(error) = self.controller_config().validate() {
             return fail("joints / controller", error.to_string());
         }
+        // The gains must give a stable sampled error dynamics at this rate.
+        if let Err(error) = tdcim_control::stability::check_rate_bounds(&self.controller_config()) {
+            let joint_idx = error.joint_idx();
+            let name = self
+                .joints
+                .get(joint_idx)
+                .map_or("?", |joint| joint.name.as_str());
+            return fail(
+                &format!("joints[{joint_idx}].{}", error.field()),
+                format!("joint {name}: {error}"),
+            );
+        }
         if self.backend.kind == BackendKind::Can {
             crate::can_backend::CanSettings::from_config(self)?;
         }
@@ -717,6 +729,36 @@ mbar = 0.0058
 
     fn parse(text: &str) -> Result<DaemonConfig, ConfigFileError> {
         DaemonConfig::parse(Path::new("t.toml"), text)
+    }
+
+    /// Gains that cannot be stable at the rate are refused with the number and the bound
+    /// (on main `kd = 2500` at 1 kHz was accepted).
+    #[test]
+    fn gains_beyond_the_rate_bounds_are_refused() {
+        let text = MINIMAL.replace("mbar = 0.0058", "mbar = 0.0058\nkd = 2500.0");
+        let error = parse(&text).unwrap_err();
+        assert_eq!(error.key.as_deref(), Some("joints[1].kd"));
+        assert_eq!(
+            error.message,
+            "joint elbow: kd 2500 with 1000 Hz: kd*dt = 2.5 exceeds 2.0 (the sampled error \
+             dynamics is unstable; bound kd < 2000)"
+        );
+        let text = MINIMAL.replace("mbar = 0.03", "mbar = 0.03\nkd = 0.0");
+        let error = parse(&text).unwrap_err();
+        assert_eq!(error.key.as_deref(), Some("joints[0].kd"));
+        let text = MINIMAL.replace("mbar = 0.03", "mbar = 0.03\nkp = 4.0e6");
+        let error = parse(&text).unwrap_err();
+        assert_eq!(error.key.as_deref(), Some("joints[0].kp"));
+        assert!(
+            error.message.starts_with(
+                "joint shoulder: kp 4000000 with 1000 Hz and kd 20: kp*dt^2 = 4 exceeds"
+            ),
+            "{}",
+            error.message
+        );
+        // Just inside both bounds: accepted.
+        let text = MINIMAL.replace("mbar = 0.03", "mbar = 0.03\nkd = 1950.0\nkp = 4.0e4");
+        parse(&text).unwrap();
     }
 
     #[test]

@@ -1101,6 +1101,15 @@ impl ServerState {
         config
             .validate()
             .map_err(|error| (REJECT_INVALID_ARGUMENT, error.to_string()))?;
+        // Checked before anything is applied: gains that cannot be stable at this rate.
+        tdcim_control::stability::check_rate_bounds(&config).map_err(|error| {
+            let name = self
+                .upload
+                .joint_names()
+                .get(error.joint_idx())
+                .map_or("?", String::as_str);
+            (REJECT_INVALID_ARGUMENT, format!("joint {name}: {error}"))
+        })?;
         Ok(config)
     }
 }

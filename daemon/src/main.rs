@@ -367,6 +367,12 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         controller_config
             .validate()
             .map_err(|error| anyhow::anyhow!("{}: controller: {error}", path.display()))?;
+        tdcim_control::stability::check_rate_bounds(&controller_config).map_err(|error| {
+            let name = joint_names
+                .get(error.joint_idx())
+                .map_or("?", String::as_str);
+            anyhow::anyhow!("{}: controller: joint {name}: {error}", path.display())
+        })?;
         cli_trajectory = Some(scenario.trajectory);
         initial = Some(Box::new(ReferenceSlot {
             trajectory_id: CLI_TRAJECTORY_ID,

@@ -18,16 +18,18 @@
 //! | following error | \|q_des − q\| > limit (after the step) | `FAULT_FOLLOWING_ERROR` | controlled stop |
 //! | torque saturation | a joint saturated for ≥ N steps in a row | `FAULT_TORQUE_SATURATED` | controlled stop |
 //! | NaN/Inf torque | the step's torque (never sent) | `FAULT_NON_FINITE` | torque off |
+//! | bad reference | the cycle's q_des, qd_des, qdd_des non-finite, or q_des/qd_des outside the soft limits (before the step; not followed) | `FAULT_BAD_REFERENCE` | controlled stop (torque off in the fault's own stop) |
 //! | stop at rest ([`RestMonitor`]) | a controlled stop's plan ended, some \|qd\| ≥ `safety.rest_velocity_rad_s` still `safety.stop_timeout_s` later | `FAULT_STOP_TIMEOUT` | torque off |
 
 use core::fmt;
 
 use tdcim_control::MAX_JOINTS;
+use tdcim_control::trajectory::ReferenceSample;
 use tdcim_shm_types::{
-    FAULT_ABI_MISMATCH, FAULT_BACKEND, FAULT_ENCODER_FROZEN, FAULT_ESTOP, FAULT_FOLLOWING_ERROR,
-    FAULT_LIMIT_EXCEEDED, FAULT_NON_FINITE, FAULT_OVERRUN, FAULT_PLANT, FAULT_SENSOR_STALE,
-    FAULT_STOP_TIMEOUT, FAULT_TORQUE_SATURATED, FAULT_VELOCITY_LIMIT, JOINT_STATUS_FAULT,
-    PLANT_FAULT, SensorFrame,
+    FAULT_ABI_MISMATCH, FAULT_BACKEND, FAULT_BAD_REFERENCE, FAULT_ENCODER_FROZEN, FAULT_ESTOP,
+    FAULT_FOLLOWING_ERROR, FAULT_LIMIT_EXCEEDED, FAULT_NON_FINITE, FAULT_OVERRUN, FAULT_PLANT,
+    FAULT_SENSOR_STALE, FAULT_STOP_TIMEOUT, FAULT_TORQUE_SATURATED, FAULT_VELOCITY_LIMIT,
+    JOINT_STATUS_FAULT, PLANT_FAULT, SensorFrame,
 };
 
 /// A fault the drive backend raises (the CAN backend will; the iceoryx2 backend has none).
@@ -174,6 +176,23 @@ pub enum Fault {
     },
     /// Emergency stop requested by a client.
     EStop,
+    /// The loop's reference (what the controller would follow this cycle) is non-finite or
+    /// outside the soft limits. It is not followed.
+    BadReference {
+        /// The joint.
+        joint: u8,
+        /// Which quantity: 0 position, 1 velocity, 2 acceleration.
+        order: u8,
+        /// Its value.
+        value: f64,
+        /// Lowest allowed value.
+        min: f64,
+        /// Highest allowed value.
+        max: f64,
+        /// Whether it is the reference of the fault reaction's own stop (then there is
+        /// nothing to stop with: torque off).
+        in_fault_stop: bool,
+    },
     /// A controlled stop's plan ended but the joints did not come to rest in time.
     StopTimeout {
         /// The fastest joint at the timeout.
@@ -204,6 +223,7 @@ impl Fault {
             Fault::TorqueSaturated { .. } => FAULT_TORQUE_SATURATED,
             Fault::EStop => FAULT_ESTOP,
             Fault::StopTimeout { .. } => FAULT_STOP_TIMEOUT,
+            Fault::BadReference { .. } => FAULT_BAD_REFERENCE,
         }
     }
 
@@ -215,7 +235,11 @@ impl Fault {
             | Fault::VelocityLimit { .. }
             | Fault::DeadlineMisses { .. }
             | Fault::FollowingError { .. }
-            | Fault::TorqueSaturated { .. } => Reaction::ControlledStop,
+            | Fault::TorqueSaturated { .. }
+            | Fault::BadReference {
+                in_fault_stop: false,
+                ..
+            } => Reaction::ControlledStop,
             _ => Reaction::TorqueOff,
         }
     }
@@ -301,6 +325,34 @@ impl fmt::Display for Fault {
                 write!(f, "joint {joint} torque saturated for {cycles} cycles")
             }
             Fault::EStop => write!(f, "emergency stop requested"),
+            Fault::BadReference {
+                joint,
+                order,
+                value,
+                min,
+                max,
+                in_fault_stop,
+            } => {
+                let (name, unit) = match order {
+                    0 => ("position", "rad"),
+                    1 => ("velocity", "rad/s"),
+                    _ => ("acceleration", "rad/s^2"),
+                };
+                write!(f, "joint {joint} reference {name} {value:.4} {unit} ")?;
+                if value.is_finite() {
+                    write!(f, "outside [{min:.4}, {max:.4}] {unit}")?;
+                } else {
+                    write!(f, "is not finite")?;
+                }
+                if in_fault_stop {
+                    write!(
+                        f,
+                        " in the fault reaction's stop (not followed, torque off)"
+                    )
+                } else {
+                    write!(f, " (not followed; stop from the measured state)")
+                }
+            }
             Fault::StopTimeout {
                 joint,
                 qd_rad_s,
@@ -695,6 +747,41 @@ impl Monitors {
         }
     }
 
+    /// The reference monitor, before the control step: every used joint's reference
+    /// position, velocity and acceleration finite, and (unless `finite_only`, for the fault
+    /// reaction's stop, whose end may lie past a soft limit it was started by) position and
+    /// velocity within the soft limits. Pure; no counters.
+    pub fn check_reference(&self, reference: &ReferenceSample, finite_only: bool) -> Option<Fault> {
+        let limits = &self.limits;
+        for joint_idx in 0..limits.n_joints {
+            let qd_max = limits.qd_max_rad_s[joint_idx];
+            let bounds = [
+                (limits.q_min_rad[joint_idx], limits.q_max_rad[joint_idx]),
+                (-qd_max, qd_max),
+                (f64::NEG_INFINITY, f64::INFINITY),
+            ];
+            let values = [
+                reference.q_rad[joint_idx],
+                reference.qd_rad_s[joint_idx],
+                reference.qdd_rad_s2[joint_idx],
+            ];
+            for (order, (value, (min, max))) in values.into_iter().zip(bounds).enumerate() {
+                let inside = value >= min && value <= max;
+                if !value.is_finite() || (!finite_only && !inside) {
+                    return Some(Fault::BadReference {
+                        joint: joint_idx as u8,
+                        order: order as u8,
+                        value,
+                        min,
+                        max,
+                        in_fault_stop: finite_only,
+                    });
+                }
+            }
+        }
+        None
+    }
+
     /// The output monitors, after a control step: non-finite torque, following error, torque
     /// saturation (counted per joint over consecutive steps).
     pub fn check_output(
@@ -784,6 +871,40 @@ mod tests {
             overrun_last_cycle: false,
             backend: None,
         }
+    }
+
+    #[test]
+    fn a_non_finite_or_out_of_limit_reference_is_a_bad_reference() {
+        let monitors = Monitors::new(limits());
+        let mut reference = ReferenceSample::ZERO;
+        reference.q_rad[1] = 0.9;
+        reference.qd_rad_s[1] = 1.9;
+        assert_eq!(monitors.check_reference(&reference, false), None);
+        let mut nan = reference;
+        nan.qdd_rad_s2[1] = f64::NAN;
+        let fault = monitors.check_reference(&nan, false).unwrap();
+        assert_eq!(fault.code(), FAULT_BAD_REFERENCE);
+        assert_eq!(fault.reaction(), Reaction::ControlledStop);
+        assert_eq!(
+            fault.to_string(),
+            "joint 1 reference acceleration NaN rad/s^2 is not finite (not followed; stop from \
+             the measured state)"
+        );
+        let mut beyond = reference;
+        beyond.q_rad[0] = 1.5;
+        assert_eq!(
+            monitors
+                .check_reference(&beyond, false)
+                .unwrap()
+                .to_string(),
+            "joint 0 reference position 1.5000 rad outside [-1.0000, 1.0000] rad (not followed; \
+             stop from the measured state)"
+        );
+        // The fault reaction's own stop may end past the limit that started it; only a
+        // non-finite value counts there, and it cuts the torque.
+        assert_eq!(monitors.check_reference(&beyond, true), None);
+        let fault = monitors.check_reference(&nan, true).unwrap();
+        assert_eq!(fault.reaction(), Reaction::TorqueOff);
     }
 
     #[test]

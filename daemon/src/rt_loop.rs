@@ -311,10 +311,10 @@ impl RtLoop {
             match self.fault_stop.fill_stop(&state, &limits, min_duration_s) {
                 Ok(duration_s) => duration_s,
                 Err(_) => {
-                    // Cannot happen with a valid frame (it is finite); hold the measured position.
-                    let _ =
-                        self.fault_stop
-                            .fill_stop(&ReferenceSample::ZERO, &limits, min_duration_s);
+                    // A valid frame is finite, but a velocity so large that the stop overflows
+                    // is refused: hold the measured position (never the origin).
+                    state.qd_rad_s = [0.0; MAX_JOINTS];
+                    let _ = self.fault_stop.fill_stop(&state, &limits, min_duration_s);
                     0.0
                 }
             };
@@ -802,6 +802,33 @@ impl RtLoop {
         }
     }
 
+    /// Defence in depth, before the control step: a reference that is not finite or lies
+    /// outside the soft limits is never followed, whatever produced it (upload, stream,
+    /// splice, queue, stop). Fault `bad-reference`: the reaction's stop from the measured
+    /// state (or torque off if the reaction's own stop is bad); this cycle already follows
+    /// the reaction, or the measured position. Allocates nothing.
+    fn guard_reference(&mut self, measurement_ns: u64, dt_ns: u64) {
+        let in_fault = self.supervisor.state() == State::Fault;
+        let Some(fault) = self.monitors.check_reference(&self.reference, in_fault) else {
+            return;
+        };
+        self.trajectory_done = false;
+        let transitions = self.supervisor.output_fault(fault);
+        self.on_transitions(&transitions, measurement_ns);
+        self.emit_transitions(&transitions);
+        if self.supervisor.torque_on() && self.supervisor.state() == State::Fault {
+            self.update_reference(measurement_ns, dt_ns);
+        }
+        if self
+            .monitors
+            .check_reference(&self.reference, true)
+            .is_some()
+        {
+            self.measured_hold();
+            self.reference = self.hold;
+        }
+    }
+
     /// One cycle.
     pub fn run_cycle(&mut self) {
         let period_ns = self.settings.period_ns;
@@ -972,6 +999,7 @@ impl RtLoop {
             };
             self.last_measurement_ns = Some(measurement_ns);
             self.update_reference(measurement_ns, dt_ns);
+            self.guard_reference(measurement_ns, dt_ns);
             let input = &mut self.input;
             input.now = Nanos(measurement_ns);
             input.dt = Nanos(dt_ns);

@@ -47,6 +47,9 @@ pub const FAULT_BACKEND: u32 = 12;
 pub const FAULT_VELOCITY_LIMIT: u32 = 13;
 /// Fault code: a controlled stop did not come to rest in time (torque off).
 pub const FAULT_STOP_TIMEOUT: u32 = 14;
+/// Fault code: the reference the loop computed is non-finite or outside the soft limits
+/// (position, velocity); it was not followed.
+pub const FAULT_BAD_REFERENCE: u32 = 15;
 
 /// `TelemetryFrame::flags` / `StatusReport::flags` bit: the trajectory is held (paused).
 pub const TELEMETRY_FLAG_HOLDING: u32 = 1 << 0;
@@ -198,6 +201,7 @@ pub const fn fault_name(fault_code: u32) -> &'static str {
         FAULT_BACKEND => "backend",
         FAULT_VELOCITY_LIMIT => "velocity-limit",
         FAULT_STOP_TIMEOUT => "stop-timeout",
+        FAULT_BAD_REFERENCE => "bad-reference",
         _ => "unknown",
     }
 }

@@ -1,0 +1,244 @@
+//! Hostile motion through the real processes (lockstep `tdcim-plant-sim serve` and `tdcimd`
+//! over iceoryx2, so cycles are exact): a trajectory whose every number is finite but whose
+//! reference is not must never run. Running never carries a non-finite reference in any
+//! cycle; the loop faults `bad-reference` (15) with a controlled stop, never reports the
+//! trajectory done, and re-arms without a jump.
+
+#![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+use tdcim_shm_types::*;
+use tdcim_tests::*;
+
+const SCENARIO: &str = "scenarios/paper-scara-circle.toml";
+
+/// The paper scenario with its `[trajectory]` replaced by `trajectory` (a TOML table body).
+fn scenario_with(dir: &TempDir, trajectory: &str) -> PathBuf {
+    let text = std::fs::read_to_string(workspace_root().join(SCENARIO)).unwrap();
+    let start = text.find("[trajectory]").unwrap();
+    let end = start + text[start..].find("\n[controller]").unwrap();
+    let text = format!(
+        "{}[trajectory]\n{trajectory}\n{}",
+        &text[..start],
+        &text[end..]
+    );
+    let path = dir.path().join("hostile.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn config(dir: &TempDir) -> PathBuf {
+    let text =
+        std::fs::read_to_string(workspace_root().join("daemon/config/paper-scara.toml")).unwrap();
+    let text = format!(
+        "{text}\n[recorder]\ndir = \"{}\"\nwindow_s = 1.0\npost_s = 0.1\n",
+        dir.path().join("recordings").display()
+    );
+    let path = dir.path().join("tdcimd.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// A minimal control-channel client.
+struct Client {
+    _node: Node<ipc::Service>,
+    client: iceoryx2::port::client::Client<ipc::Service, ClientRequest, (), ClientResponse, ()>,
+    next_id: u32,
+}
+
+impl Client {
+    fn connect(instance: &str, daemon: &ChildGuard) -> Client {
+        set_log_level(LogLevel::Error);
+        let node = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .unwrap();
+        let name = service_name(instance, CONTROL_SERVICE).unwrap();
+        let name: ServiceName = name.as_str().try_into().unwrap();
+        let mut service = None;
+        let found = wait_until(Duration::from_secs(20), || {
+            service = node
+                .service_builder(&name)
+                .request_response::<ClientRequest, ClientResponse>()
+                .open()
+                .ok();
+            service.is_some()
+        });
+        assert!(found, "no control service:\n{}", daemon.stderr());
+        let client = service.unwrap().client_builder().create().unwrap();
+        Client {
+            _node: node,
+            client,
+            next_id: 1,
+        }
+    }
+
+    /// Sends one request and waits (bounded) for its response; resent if unanswered.
+    fn request(&mut self, kind: RequestKind) -> ClientResponse {
+        for _attempt in 0..10 {
+            self.next_id += 1;
+            let request = ClientRequest::new(kind, self.next_id, 2);
+            let pending = self.client.send_copy(request).unwrap();
+            let mut response = None;
+            wait_until(Duration::from_secs(1), || {
+                if let Ok(Some(sample)) = pending.receive() {
+                    response = Some(*sample.payload());
+                }
+                response.is_some()
+            });
+            if let Some(response) = response {
+                return response;
+            }
+        }
+        panic!("no response to {kind:?}");
+    }
+
+    fn status(&mut self) -> StatusReport {
+        self.request(RequestKind::Status).status
+    }
+}
+
+/// A sine whose frequency is finite (1e308 Hz) but whose phase `2 pi f t` is not: every
+/// number of the file is finite and `Trajectory::new` accepts it; its reference is NaN.
+/// On main the run went to Running with a NaN reference (the controller repeats its last
+/// finite torque, 0: both joints limp), then to Ready "trajectory done" holding NaN.
+#[test]
+fn a_finite_trajectory_with_a_non_finite_reference_faults_and_never_runs() {
+    let dir = TempDir::new("hostile-nan-reference");
+    let instance = instance("hnan");
+    // The sine is centred where the plant starts (the paper circle's first point).
+    let arm = tdcim_control::trajectory::PlanarArm2 {
+        link1_m: 0.35,
+        link2_m: 0.2,
+    };
+    let (q0, _, _) = arm.inverse_kinematics([0.36, 0.2], [0.0; 2], [0.0; 2], 1.0);
+    let scenario = scenario_with(
+        &dir,
+        &format!(
+            "kind = \"sine\"\noffset_rad = [{:?}, {:?}]\namplitude_rad = [0.1, 0.1]\n\
+             frequency_hz = [1e308, 1e308]\nduration_s = 2.0\n",
+            q0[0], q0[1]
+        ),
+    );
+    let scenario = scenario.display().to_string();
+    let plant_scenario = workspace_root().join(SCENARIO).display().to_string();
+    let config = config(&dir).display().to_string();
+    let csv = dir.path().join("daemon.csv");
+    let csv_text = csv.display().to_string();
+    let _plant = ChildGuard::spawn(
+        "plant",
+        &bin_dir().join("tdcim-plant-sim"),
+        &[
+            "serve",
+            &plant_scenario,
+            "--lockstep",
+            "--instance",
+            &instance,
+        ],
+        dir.path(),
+    );
+    let daemon = ChildGuard::spawn(
+        "daemon",
+        &bin_dir().join("tdcimd"),
+        &[
+            "--config",
+            &config,
+            "--lockstep",
+            "--trajectory",
+            &scenario,
+            "--instance",
+            &instance,
+            "--telemetry-csv",
+            &csv_text,
+        ],
+        dir.path(),
+    );
+    let mut client = Client::connect(&instance, &daemon);
+    let mut last = client.status();
+    let settled = wait_until(Duration::from_secs(30), || {
+        last = client.status();
+        last.state == STATE_FAULT || (last.state == STATE_READY && last.cycle > 3000)
+    });
+    assert!(settled, "state {}:\n{}", last.state, daemon.stderr());
+    assert_eq!(
+        (last.state, last.fault_code),
+        (STATE_FAULT, FAULT_BAD_REFERENCE),
+        "{}",
+        daemon.stderr()
+    );
+    // The fault reaction is a controlled stop: let it finish (at rest, torque off).
+    let csv_rows = || Csv::read(&csv);
+    let rows_now = csv_rows().rows.len();
+    wait_until(Duration::from_secs(10), || {
+        csv_rows().rows.len() > rows_now + 200
+    });
+    let table = csv_rows();
+    let state = table.column("state");
+    let fault = table.column("fault_code");
+    let mut running_rows = 0;
+    let complete = |row: &&Vec<String>| row.len() == table.header.len();
+    for (row_idx, row) in table.rows.iter().filter(complete).enumerate() {
+        let state_code: u32 = row[state].parse().unwrap();
+        for joint in ["shoulder", "elbow"] {
+            let q_des: f64 = row[table.column(&format!("q_des_rad_{joint}"))]
+                .parse()
+                .unwrap_or(f64::NAN);
+            let tau: f64 = row[table.column(&format!("tau_nm_{joint}"))]
+                .parse()
+                .unwrap_or(f64::NAN);
+            assert!(
+                q_des.is_finite() && tau.is_finite(),
+                "row {row_idx} (state {state_code}): {joint} q_des {q_des}, tau {tau}"
+            );
+        }
+        if state_code == STATE_RUNNING {
+            running_rows += 1;
+        }
+        assert_ne!(
+            state_code, STATE_READY,
+            "row {row_idx}: Ready after the start (trajectory 'done')"
+        );
+        if state_code == STATE_FAULT {
+            assert_eq!(row[fault], FAULT_BAD_REFERENCE.to_string());
+        }
+    }
+    assert_eq!(running_rows, 0, "Running rows with a bad reference");
+    let log = daemon.stderr();
+    assert!(
+        log.contains("fault bad-reference")
+            && log.contains("reference position NaN rad is not finite"),
+        "{log}"
+    );
+    assert!(
+        !log.contains("TrajectoryDone") && !log.contains("trajectory done"),
+        "{log}"
+    );
+    // Re-arming holds the measured position: no jump.
+    let response = client.request(RequestKind::ResetFault);
+    assert!(response.is_accepted(), "{}", response.message());
+    let ready = wait_until(Duration::from_secs(10), || {
+        client.status().state == STATE_READY
+    });
+    assert!(ready, "{}", daemon.stderr());
+    let rows_now = csv_rows().rows.len();
+    wait_until(Duration::from_secs(10), || {
+        csv_rows().rows.len() > rows_now + 20
+    });
+    let table = csv_rows();
+    let row = table
+        .rows
+        .iter()
+        .rev()
+        .find(|row| row.len() == table.header.len())
+        .unwrap();
+    for joint in ["shoulder", "elbow"] {
+        let q = &row[table.column(&format!("q_rad_{joint}"))];
+        let q_des = &row[table.column(&format!("q_des_rad_{joint}"))];
+        let q: f64 = q.parse().unwrap();
+        let q_des: f64 = q_des.parse().unwrap();
+        assert!((q - q_des).abs() < 1e-3, "{joint}: q {q}, q_des {q_des}");
+    }
+}
