@@ -3,6 +3,8 @@
 //! the sample period, gains just inside the bounds converge and gains just outside diverge,
 //! and the check accepts exactly the first.
 
+#![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
+
 use tdcim_control::stability::check_rate_bounds;
 use tdcim_control::{Controller, ControllerConfig, ControllerKind, Nanos, StepInput, StepOutput};
 
