@@ -6,11 +6,11 @@
 //! system call in the RT thread. It talks to the RT thread only through the rings of `ring`.
 
 use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::PathBuf;
+use std::io::{Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 use tdcim_control::spline::{JointSpline, SpliceTiming};
@@ -38,8 +38,8 @@ pub struct GatewaySettings {
     pub subscriber_buffer: usize,
     /// Maximum telemetry subscribers.
     pub max_subscribers: usize,
-    /// Write every telemetry record here as CSV (debug / tests).
-    pub telemetry_csv: Option<PathBuf>,
+    /// Write every telemetry record here as CSV (debug / tests), opened at start.
+    pub telemetry_csv: Option<CsvOutput>,
     /// Id of the trajectory given with `--trajectory` (0: none).
     pub cli_trajectory_id: u32,
     /// The `--trajectory` reference (a Start with its id runs it again once an uploaded
@@ -62,6 +62,171 @@ pub struct GatewaySettings {
 
 fn iox_error(what: &str, error: impl core::fmt::Debug) -> anyhow::Error {
     anyhow::anyhow!("{what}: {error:?}")
+}
+
+/// At most one log line per output per this period about its write failures (the first one
+/// is logged at once; the next line says how many more came in between).
+pub const FAILURE_LOG_PERIOD: Duration = Duration::from_secs(5);
+
+/// Rate limit of the log lines about one output's failures.
+#[derive(Debug, Default)]
+pub struct LogLimit {
+    last: Option<Instant>,
+    suppressed: u64,
+}
+
+impl LogLimit {
+    /// Whether to log this failure now; `Some(n)`: yes, and `n` failures since the last line
+    /// were not logged.
+    pub fn allow(&mut self) -> Option<u64> {
+        let now = Instant::now();
+        if self
+            .last
+            .is_some_and(|last| now.duration_since(last) < FAILURE_LOG_PERIOD)
+        {
+            self.suppressed += 1;
+            return None;
+        }
+        self.last = Some(now);
+        Some(std::mem::take(&mut self.suppressed))
+    }
+}
+
+/// Rows are written to the file once this many bytes are buffered...
+const CSV_FLUSH_BYTES: usize = 256 * 1024;
+/// ...or this long after the previous write.
+const CSV_FLUSH_PERIOD: Duration = Duration::from_millis(250);
+
+/// The `--telemetry-csv` output. Created, and its header written, at start (before any
+/// motion), so a path that cannot be written is refused with the OS error. Later write
+/// failures (a full disk) are logged when they happen (rate-limited, [`FAILURE_LOG_PERIOD`]),
+/// counted in [`SharedStatus::csv_rows_lost`] and never end the gateway: the command channel
+/// keeps serving. Rows are buffered here and written whole; a failed write is cut back to the
+/// last complete row, so the file always ends at a row boundary and every row in it is whole.
+pub struct CsvOutput {
+    path: PathBuf,
+    file: File,
+    buffer: Vec<u8>,
+    rows_in_buffer: u64,
+    /// Bytes of complete rows in the file.
+    written_len: u64,
+    last_write: Instant,
+    rows_lost: u64,
+    first_error: Option<String>,
+    log: LogLimit,
+}
+
+impl CsvOutput {
+    /// Creates (truncates) `path` and writes the header.
+    pub fn create(path: &Path, joint_names: &[String]) -> anyhow::Result<CsvOutput> {
+        let mut file = File::create(path).map_err(|error| {
+            anyhow::anyhow!("--telemetry-csv {}: cannot create: {error}", path.display())
+        })?;
+        let mut header = Vec::new();
+        write_csv_header(&mut header, joint_names)?;
+        file.write_all(&header).map_err(|error| {
+            anyhow::anyhow!(
+                "--telemetry-csv {}: cannot write the header: {error}",
+                path.display()
+            )
+        })?;
+        Ok(CsvOutput {
+            path: path.to_path_buf(),
+            file,
+            buffer: Vec::with_capacity(CSV_FLUSH_BYTES + 8192),
+            rows_in_buffer: 0,
+            written_len: header.len() as u64,
+            last_write: Instant::now(),
+            rows_lost: 0,
+            first_error: None,
+            log: LogLimit::default(),
+        })
+    }
+
+    /// Its path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Rows lost so far.
+    pub fn rows_lost(&self) -> u64 {
+        self.rows_lost
+    }
+
+    /// Buffers one row; writes the buffer when it is full.
+    pub fn push(&mut self, record: &TelemetryRecord, n_joints: usize, status: &SharedStatus) {
+        // Writing into a Vec cannot fail.
+        let _ = write_csv_row(&mut self.buffer, record, n_joints);
+        self.rows_in_buffer += 1;
+        if self.buffer.len() >= CSV_FLUSH_BYTES {
+            self.write_out(status);
+        }
+    }
+
+    /// Writes the buffer if rows have waited [`CSV_FLUSH_PERIOD`].
+    pub fn poll(&mut self, status: &SharedStatus) {
+        if self.rows_in_buffer > 0 && self.last_write.elapsed() >= CSV_FLUSH_PERIOD {
+            self.write_out(status);
+        }
+    }
+
+    /// Writes the buffered rows; on failure cuts the file back to its last complete row and
+    /// counts the rows as lost.
+    pub fn write_out(&mut self, status: &SharedStatus) {
+        self.last_write = Instant::now();
+        if self.buffer.is_empty() {
+            return;
+        }
+        match self.file.write_all(&self.buffer) {
+            Ok(()) => self.written_len += self.buffer.len() as u64,
+            Err(error) => {
+                // A partial write left part of a row: cut it off.
+                let cut = self
+                    .file
+                    .set_len(self.written_len)
+                    .and_then(|()| self.file.seek(SeekFrom::Start(self.written_len)));
+                self.rows_lost += self.rows_in_buffer;
+                status
+                    .csv_rows_lost
+                    .fetch_add(self.rows_in_buffer, Ordering::Relaxed);
+                let message = match cut {
+                    Ok(_) => error.to_string(),
+                    Err(cut_error) => {
+                        format!("{error}; cutting back to the last complete row failed: {cut_error}")
+                    }
+                };
+                if let Some(suppressed) = self.log.allow() {
+                    tracing::error!(
+                        "telemetry CSV {}: write failed ({message}): {} rows lost so far{}; \
+                         the command channel keeps serving",
+                        self.path.display(),
+                        self.rows_lost,
+                        if suppressed > 0 {
+                            format!(" ({suppressed} failed writes not logged)")
+                        } else {
+                            String::new()
+                        }
+                    );
+                }
+                self.first_error.get_or_insert(message);
+            }
+        }
+        self.buffer.clear();
+        self.rows_in_buffer = 0;
+    }
+
+    /// Writes what is left; an error if any row was lost.
+    pub fn finish(mut self, status: &SharedStatus) -> anyhow::Result<()> {
+        self.write_out(status);
+        match self.first_error {
+            None => Ok(()),
+            Some(error) => Err(anyhow::anyhow!(
+                "telemetry CSV {}: {} rows lost (first error: {error})",
+                self.path.display(),
+                self.rows_lost
+            )),
+        }
+    }
 }
 
 /// Writes the CSV header: the columns of `tdcim-plant-sim offline --out` first (`t_s`, then per
@@ -126,13 +291,34 @@ pub fn write_csv_row(
     )
 }
 
-/// Runs the gateway until the RT loop has ended and every record is out.
+/// Test-only fault injection: with `TDCIMD_TEST_PANIC=<request kind>` (`dump`, `status`, ...
+/// as `RequestKind::name`) the gateway panics while handling a request of that kind, so that
+/// process-level tests can check what a dying non-RT thread does to the motion.
+pub const TEST_PANIC_ENV: &str = "TDCIMD_TEST_PANIC";
+
+/// Runs the gateway until the RT loop has ended and every record is out. `serving` gets a
+/// message once the control server exists (every client command is answered from then on);
+/// a setup failure ends the thread with the error instead.
 pub fn run(
     settings: GatewaySettings,
     mut ends: GatewayEnds,
     status: Arc<SharedStatus>,
+    serving: std::sync::mpsc::Sender<()>,
 ) -> anyhow::Result<()> {
     let n_joints = settings.joint_names.len();
+    let panic_on = match std::env::var(TEST_PANIC_ENV) {
+        Ok(name) => {
+            let kind = RequestKind::ALL
+                .into_iter()
+                .find(|kind| kind.name() == name)
+                .ok_or_else(|| {
+                    anyhow::anyhow!("{TEST_PANIC_ENV}={name}: not a request kind")
+                })?;
+            tracing::warn!("{TEST_PANIC_ENV}={name}: the gateway panics on that request (test only)");
+            Some(kind)
+        }
+        Err(_) => None,
+    };
     let node = NodeBuilder::new()
         .name(
             &"tdcimd-gateway"
@@ -190,16 +376,7 @@ pub fn run(
         .server_expired_connection_buffer;
     let mut control = ControlChannel::new(control_service, expired_connection_buffer)?;
 
-    let mut csv = match &settings.telemetry_csv {
-        Some(path) => {
-            let file = File::create(path)
-                .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", path.display()))?;
-            let mut writer = BufWriter::with_capacity(1 << 20, file);
-            write_csv_header(&mut writer, &settings.joint_names)?;
-            Some(writer)
-        }
-        None => None,
-    };
+    let mut csv = settings.telemetry_csv;
     let mut server_state = ServerState {
         n_joints,
         config: settings.controller_config,
@@ -216,16 +393,19 @@ pub fn run(
         health: health::Health::new(n_joints, settings.period_s, &settings.health),
         recorder: match settings.recorder {
             Some(recorder_settings) => Some(
-                recorder::FlightRecorder::new(recorder_settings)
+                recorder::FlightRecorder::new(recorder_settings, Arc::clone(&status))
                     .map_err(|e| anyhow::anyhow!("starting the flight recorder: {e}"))?,
             ),
             None => None,
         },
+        dump_path: None,
     };
     for slot in ends.idle_slots.iter_mut() {
         server_state.upload.prepare_slot(slot);
     }
-    let mut csv_error = None;
+    tracing::info!("serving `{control_name}`");
+    // The supervisor may be gone only if it is failing itself.
+    let _ = serving.send(());
     loop {
         let mut n_moved = 0;
         while let Ok(record) = ends.telemetry.pop() {
@@ -233,17 +413,17 @@ pub fn run(
             if telemetry.send_copy(record.frame).is_err() {
                 status.gateway_drops.fetch_add(1, Ordering::Relaxed);
             }
-            if let Some(writer) = csv.as_mut()
-                && csv_error.is_none()
-                && let Err(error) = write_csv_row(writer, &record, n_joints)
-            {
-                csv_error = Some(error);
+            if let Some(csv) = csv.as_mut() {
+                csv.push(&record, n_joints, &status);
             }
             server_state.observe(&record);
             n_moved += 1;
         }
         if let Some(recorder) = server_state.recorder.as_mut() {
             recorder.poll();
+        }
+        if let Some(csv) = csv.as_mut() {
+            csv.poll(&status);
         }
         while let Ok(slot) = ends.slots_out.pop() {
             let id = slot.trajectory_id;
@@ -252,7 +432,14 @@ pub fn run(
                 .retain(|(mirror_id, _)| *mirror_id != id);
             ends.idle_slots.push(slot);
         }
-        control.serve(|request| server_state.handle(request, &mut ends, &status));
+        control.serve(|request| {
+            if let Some(kind) = panic_on
+                && request.kind == kind.as_u32()
+            {
+                panic!("{TEST_PANIC_ENV}: injected panic on a {} request", kind.name());
+            }
+            server_state.handle(request, &mut ends, &status)
+        });
         control.maintain(&telemetry_service);
         if status.loop_ended.load(Ordering::Acquire) && ends.telemetry.is_empty() {
             break;
@@ -261,16 +448,13 @@ pub fn run(
             std::thread::sleep(Duration::from_millis(1));
         }
     }
-    if let Some(recorder) = server_state.recorder.take() {
+    if let Some(mut recorder) = server_state.recorder.take() {
         recorder.finish();
     }
-    if let Some(mut writer) = csv {
-        writer.flush()?;
+    match csv {
+        Some(csv) => csv.finish(&status),
+        None => Ok(()),
     }
-    if let Some(error) = csv_error {
-        return Err(anyhow::anyhow!("writing the telemetry CSV: {error}"));
-    }
-    Ok(())
 }
 
 /// Most `tdcim-client` processes the control service admits at once. Each holds a client port
@@ -480,6 +664,8 @@ struct ServerState {
     health: health::Health,
     /// The flight recorder.
     recorder: Option<recorder::FlightRecorder>,
+    /// The file of the Dump being answered.
+    dump_path: Option<String>,
 }
 
 /// Largest distance between a committed trajectory's first point and the held setpoint at
@@ -539,6 +725,13 @@ impl ServerState {
         response.status = status_report(status, &self.upload);
         if let Some(recorder) = &self.recorder {
             response.status.set_recorder_path(recorder.last_path());
+        }
+        // The answer to a Dump names the file being written (the client waits until `status`
+        // names it, or the recorder's failure count moves).
+        if let Some(path) = self.dump_path.take()
+            && response.is_accepted()
+        {
+            response.status.set_recorder_path(&path);
         }
         response
     }
@@ -694,8 +887,16 @@ impl ServerState {
             RequestKind::StreamSetpoint => self.stream_setpoint(request, ends, state),
             RequestKind::Dump => match self.recorder.as_mut() {
                 Some(recorder) => {
-                    let path = recorder.dump();
-                    Ok(format!("flight recorder: writing {}", path.display()))
+                    let path = recorder
+                        .dump()
+                        .map_err(|message| (REJECT_INTERNAL, message))?;
+                    let path = path.display().to_string();
+                    let message = format!(
+                        "flight recorder: capturing into {path}; `status` names it once it is \
+                         written"
+                    );
+                    self.dump_path = Some(path);
+                    Ok(message)
                 }
                 None => Err((
                     REJECT_INTERNAL,

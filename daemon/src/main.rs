@@ -2,9 +2,10 @@
 //! (READY, WATCHDOG fed by loop health, STOPPING), stale iceoryx2 cleanup, and logging of the
 //! events the RT thread queues. The work itself lives in the `tdcimd` library.
 
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::Ordering;
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
@@ -15,7 +16,7 @@ use nix::sys::signalfd::{SfdFlags, SignalFd};
 use tdcim_control::ControllerKind;
 use tdcim_shm_types::{fault_name, state_name};
 use tdcimd::config::{DEFAULT_CONFIG_PATH, DaemonConfig};
-use tdcimd::gateway::{self, GatewaySettings};
+use tdcimd::gateway::{self, CsvOutput, GatewaySettings};
 use tdcimd::recorder::RecorderSettings;
 use tdcimd::ring::{self, Event, Reference, ReferenceSlot, SharedStatus};
 use tdcimd::rt_loop::{self, LoopHistograms, LoopSettings, LoopTotals, RtLoop};
@@ -180,6 +181,94 @@ fn check_config(path: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Takes the instance's lock, `<iceoryx2 root path>/tdcimd-<instance>.lock` (an exclusive
+/// `flock`, released by the kernel however the process ends), and writes this pid into it; a
+/// second tdcimd on the same instance is refused with the holder's pid.
+fn lock_instance(instance: &str) -> anyhow::Result<nix::fcntl::Flock<std::fs::File>> {
+    use nix::fcntl::{Flock, FlockArg};
+    let root = PathBuf::from(Config::global_config().global.root_path().to_string());
+    std::fs::create_dir_all(&root)
+        .with_context(|| format!("cannot create the iceoryx2 root path {}", root.display()))?;
+    let label = if instance.is_empty() {
+        "default"
+    } else {
+        instance
+    };
+    let path = root.join(format!("tdcimd-{label}.lock"));
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .with_context(|| format!("cannot open the instance lock {}", path.display()))?;
+    match Flock::lock(file, FlockArg::LockExclusiveNonblock) {
+        Ok(lock) => {
+            let mut file: &std::fs::File = &lock;
+            file.set_len(0)
+                .and_then(|()| writeln!(file, "{}", std::process::id()))
+                .with_context(|| format!("cannot write the instance lock {}", path.display()))?;
+            Ok(lock)
+        }
+        Err((mut file, nix::errno::Errno::EWOULDBLOCK)) => {
+            let mut text = String::new();
+            let _ = file.read_to_string(&mut text);
+            let holder = match text.trim().parse::<u32>() {
+                Ok(pid) => format!("pid {pid}"),
+                Err(_) => "another process".to_string(),
+            };
+            anyhow::bail!(
+                "instance `{label}` is taken by {holder} (it holds {}); stop that tdcimd or \
+                 pass another --instance",
+                path.display()
+            )
+        }
+        Err((_, errno)) => anyhow::bail!("cannot lock {}: {errno}", path.display()),
+    }
+}
+
+/// What the panic hook needs: the loop's status and how long a controlled stop may take.
+static PANIC_STOP: OnceLock<(Arc<SharedStatus>, Duration)> = OnceLock::new();
+
+/// A panic in a non-RT thread (gateway, recorder writer, supervisor) loses that thread's work,
+/// and with `panic = "abort"` the process ends once the hook returns: so the hook first logs
+/// the thread and the cause, asks the RT loop for its controlled stop and waits (bounded) until
+/// it has turned the torque off. Then the process aborts (non-zero). A panic in the RT thread
+/// cannot wait for itself: logged, then the abort (the drives' watchdog takes the torque off).
+fn install_panic_hook() {
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let thread = std::thread::current();
+        let name = thread.name().unwrap_or("unnamed").to_string();
+        match PANIC_STOP.get() {
+            Some((status, wait))
+                if name != "tdcimd-rt" && !status.loop_ended.load(Ordering::Acquire) =>
+            {
+                error!(
+                    "thread {name} panicked ({info}): controlled stop, then torque off, then \
+                     abort"
+                );
+                eprintln!("tdcimd: thread {name} panicked: stopping the motion, then abort");
+                status.shutdown.store(true, Ordering::Relaxed);
+                let deadline = Instant::now() + *wait;
+                while !status.loop_ended.load(Ordering::Acquire) && Instant::now() < deadline {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                if status.loop_ended.load(Ordering::Acquire) {
+                    error!("thread {name} panicked: the loop has stopped, torque off; aborting");
+                } else {
+                    error!(
+                        "thread {name} panicked: the loop did not stop within {:.1} s; aborting",
+                        wait.as_secs_f64()
+                    );
+                }
+            }
+            _ => error!("thread {name} panicked ({info}); aborting"),
+        }
+        default_hook(info);
+    }));
+}
+
 /// Removes the iceoryx2 resources of dead nodes (a crashed predecessor or plant).
 fn cleanup_stale_nodes() {
     let mut n_removed = 0;
@@ -334,6 +423,9 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         tdcim_shm_types::service_name(instance, "tdcim")
             .map_err(|error| anyhow::anyhow!("--instance: {error}"))?;
     }
+    // Before anything that could disturb a daemon already serving this instance (its CSV,
+    // its services, its plant).
+    let _instance_lock = lock_instance(&config.backend.instance)?;
     let n_joints = config.n_joints();
     let joint_names: Vec<String> = config
         .joints
@@ -424,6 +516,17 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
             RecorderSettings::run_prefix(),
         )
     });
+    // Outputs that cannot be written are refused now, before any thread or motion.
+    if let Some(recorder) = &recorder_settings {
+        recorder.probe().map_err(anyhow::Error::msg)?;
+    }
+    let telemetry_csv = match &cli.telemetry_csv {
+        Some(path) => Some(CsvOutput::create(path, &joint_names)?),
+        None => None,
+    };
+    let stop_wait_s = (config.trajectory.stop_time_s + 5.0).clamp(5.0, 60.0);
+    let _ = PANIC_STOP.set((Arc::clone(&status), Duration::from_secs_f64(stop_wait_s)));
+    install_panic_hook();
     let (mut can_monitor, can_reporter) = match config.backend.kind {
         tdcimd::config::BackendKind::Can => {
             let (monitor, reporter) = tdcimd::can_backend::monitor_channel();
@@ -436,6 +539,68 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         tdcimd::config::BackendKind::Iceoryx2 => (None, None),
     };
     let mut can_logged = (Instant::now(), tdcimd::can_backend::CanCounters::default());
+
+    let gateway_settings = GatewaySettings {
+        instance: config.backend.instance.clone(),
+        joint_names: joint_names.clone(),
+        controller_config,
+        subscriber_buffer: config.telemetry.subscriber_buffer,
+        max_subscribers: config.telemetry.max_subscribers,
+        telemetry_csv,
+        cli_trajectory_id: if cli.trajectory.is_some() {
+            CLI_TRAJECTORY_ID
+        } else {
+            0
+        },
+        cli_trajectory,
+        start_tolerance_rad: config.trajectory.start_tolerance_rad,
+        upload: Upload::new(
+            UploadLimits {
+                joint_names: joint_names.clone(),
+                position_rad: config
+                    .joints
+                    .iter()
+                    .map(|joint| joint.position_limit_rad)
+                    .collect(),
+                velocity_rad_s: config
+                    .joints
+                    .iter()
+                    .map(|joint| joint.velocity_limit_rad_s)
+                    .collect(),
+                acceleration_rad_s2: config
+                    .joints
+                    .iter()
+                    .map(|joint| joint.acceleration_limit_rad_s2)
+                    .collect(),
+                start_tolerance_rad: config.trajectory.start_tolerance_rad,
+            },
+            config.trajectory.max_points,
+        ),
+        splice_lead_s: config.trajectory.splice_lead_s,
+        period_s: config.period().as_secs_f64(),
+        recorder: recorder_settings.clone(),
+        health: config.health.clone(),
+    };
+    // The gateway first: the control service serves before the loop can reach Ready (and
+    // before READY), so a client started at READY is answered.
+    let gateway_status = Arc::clone(&status);
+    let (serving_tx, serving_rx) = std::sync::mpsc::channel::<()>();
+    let gateway_thread = std::thread::Builder::new()
+        .name("tdcimd-gateway".into())
+        .spawn(move || gateway::run(gateway_settings, gateway_ends, gateway_status, serving_tx))
+        .context("spawning the gateway thread")?;
+    if serving_rx.recv().is_err() {
+        // The gateway ended during its setup: nothing moved yet.
+        status.loop_ended.store(true, Ordering::Release);
+        return match gateway_thread.join() {
+            Ok(Err(error)) => Err(error.context("gateway")),
+            Ok(Ok(())) => anyhow::bail!("the gateway ended before it served"),
+            Err(_) => anyhow::bail!("the gateway thread panicked"),
+        };
+    }
+    let mut gateway_thread = Some(gateway_thread);
+    let mut gateway_failure = None;
+
     let rt_thread = std::thread::Builder::new()
         .name("tdcimd-rt".into())
         .spawn(move || -> Option<(LoopTotals, LoopHistograms)> {
@@ -489,53 +654,6 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
             Some((totals, rt_loop.into_histograms()))
         })
         .context("spawning the RT thread")?;
-
-    let gateway_settings = GatewaySettings {
-        instance: config.backend.instance.clone(),
-        joint_names: joint_names.clone(),
-        controller_config,
-        subscriber_buffer: config.telemetry.subscriber_buffer,
-        max_subscribers: config.telemetry.max_subscribers,
-        telemetry_csv: cli.telemetry_csv.clone(),
-        cli_trajectory_id: if cli.trajectory.is_some() {
-            CLI_TRAJECTORY_ID
-        } else {
-            0
-        },
-        cli_trajectory,
-        start_tolerance_rad: config.trajectory.start_tolerance_rad,
-        upload: Upload::new(
-            UploadLimits {
-                joint_names: joint_names.clone(),
-                position_rad: config
-                    .joints
-                    .iter()
-                    .map(|joint| joint.position_limit_rad)
-                    .collect(),
-                velocity_rad_s: config
-                    .joints
-                    .iter()
-                    .map(|joint| joint.velocity_limit_rad_s)
-                    .collect(),
-                acceleration_rad_s2: config
-                    .joints
-                    .iter()
-                    .map(|joint| joint.acceleration_limit_rad_s2)
-                    .collect(),
-                start_tolerance_rad: config.trajectory.start_tolerance_rad,
-            },
-            config.trajectory.max_points,
-        ),
-        splice_lead_s: config.trajectory.splice_lead_s,
-        period_s: config.period().as_secs_f64(),
-        recorder: recorder_settings.clone(),
-        health: config.health.clone(),
-    };
-    let gateway_status = Arc::clone(&status);
-    let gateway_thread = std::thread::Builder::new()
-        .name("tdcimd-gateway".into())
-        .spawn(move || gateway::run(gateway_settings, gateway_ends, gateway_status))
-        .context("spawning the gateway thread")?;
 
     info!(
         "tdcimd {}: {n_joints} joints ({}), {} Hz, {} mode, instance `{}`",
@@ -619,6 +737,21 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         } else if !watchdog {
             last_heartbeat = heartbeat;
         }
+        if let Some(handle) = gateway_thread.take_if(|handle| handle.is_finished()) {
+            let cause = match handle.join() {
+                Ok(Ok(())) => "it returned".to_string(),
+                Ok(Err(error)) => format!("{error:#}"),
+                Err(_) => "it panicked".to_string(),
+            };
+            if !status.loop_ended.load(Ordering::Acquire) {
+                error!(
+                    "the gateway thread ended ({cause}): no command channel; controlled stop, \
+                     then torque off, then exit"
+                );
+                status.shutdown.store(true, Ordering::Relaxed);
+                gateway_failure = Some(cause);
+            }
+        }
         if status.loop_ended.load(Ordering::Acquire) || rt_thread.is_finished() {
             break;
         }
@@ -633,16 +766,19 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     while let Ok(event) = events.pop() {
         log_event(&event, recorder_settings.as_ref());
     }
-    let gateway_result = gateway_thread.join();
+    let gateway_result = gateway_thread.map(std::thread::JoinHandle::join);
     match rt_result {
         Ok(Some((totals, histograms))) => report(&totals, &histograms),
         Ok(None) => {}
         Err(_) => anyhow::bail!("the RT thread panicked"),
     }
+    if let Some(cause) = gateway_failure {
+        anyhow::bail!("the gateway thread ended while the loop ran ({cause}); motion stopped");
+    }
     match gateway_result {
-        Ok(Ok(())) => {}
-        Ok(Err(error)) => return Err(error.context("gateway")),
-        Err(_) => anyhow::bail!("the gateway thread panicked"),
+        None | Some(Ok(Ok(()))) => {}
+        Some(Ok(Err(error))) => return Err(error.context("gateway")),
+        Some(Err(_)) => anyhow::bail!("the gateway thread panicked"),
     }
     if let Some(message) = setup_failed {
         anyhow::bail!("{message}");

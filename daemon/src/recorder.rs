@@ -6,6 +6,13 @@
 //! (normal priority), to `<dir>/<prefix>-cycle<N>-<fault|dump>.csv` (written to `.tmp`, then
 //! renamed, so a file that exists is complete).
 //!
+//! Failures are never success: the directory is probed at start ([`RecorderSettings::probe`],
+//! the daemon refuses to start without it); the `.tmp` file is created at the trigger, so a
+//! `Dump` into a directory that became unwritable is rejected with the OS error; a write that
+//! fails later (a full disk) removes the `.tmp` file, is logged when it happens (rate-limited)
+//! and counted in `SharedStatus::recorder_failures`. [`FlightRecorder::last_path`] names only
+//! a file that was written completely.
+//!
 //! Columns: exactly the `--telemetry-csv` columns (the offline simulator's columns first,
 //! then cycle, state, fault code, flags, timing and counters), then `monotonic_ns`,
 //! `saturated_mask`, `trajectory_id`, `trajectory_time_s`, per joint `qd_des`/`qdd_des`, and the
@@ -16,16 +23,17 @@
 
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, mpsc};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use tdcim_shm_types::{STATE_FAULT, fault_name};
-use tracing::{info, warn};
+use tracing::{error, info};
 
-use crate::gateway::{write_csv_header, write_csv_row};
+use crate::gateway::{LogLimit, write_csv_header, write_csv_row};
 use crate::health::HealthSnapshot;
-use crate::ring::TelemetryRecord;
+use crate::ring::{SharedStatus, TelemetryRecord};
 
 /// Where and how much to record.
 #[derive(Clone, Debug, PartialEq)]
@@ -81,6 +89,26 @@ impl RecorderSettings {
         ))
     }
 
+    /// Checks at start that files can be created in the directory (creating it if needed):
+    /// writes and removes a probe file. The error names the directory and the OS error.
+    pub fn probe(&self) -> Result<(), String> {
+        let dir = &self.dir;
+        let refuse = |what: &str, error: std::io::Error| {
+            format!(
+                "recorder.dir {}: {what}: {error} (make it writable for tdcimd, or set \
+                 recorder.enabled = false)",
+                dir.display()
+            )
+        };
+        std::fs::create_dir_all(dir).map_err(|error| refuse("cannot create it", error))?;
+        let probe = dir.join(format!(".{}.probe", self.prefix));
+        let written = std::fs::File::create(&probe)
+            .and_then(|mut file| file.write_all(b"tdcimd probe\n").and_then(|()| file.sync_all()));
+        let removed = std::fs::remove_file(&probe);
+        written.map_err(|error| refuse("cannot write a file in it", error))?;
+        removed.map_err(|error| refuse("cannot remove a file in it", error))
+    }
+
     /// The file of a dump requested at `cycle`.
     pub fn dump_path(&self, cycle: u64) -> PathBuf {
         self.dir
@@ -96,6 +124,9 @@ struct Row {
 
 struct Pending {
     path: PathBuf,
+    /// The `.tmp` file, created at the trigger.
+    tmp: PathBuf,
+    file: std::fs::File,
     trigger_cycle: u64,
     records_after: usize,
     since: Instant,
@@ -103,8 +134,15 @@ struct Pending {
 
 struct Job {
     path: PathBuf,
+    tmp: PathBuf,
+    file: std::fs::File,
     rows: Vec<Row>,
     trigger_cycle: u64,
+}
+
+/// The `.tmp` file a capture is written to before it is renamed to `path`.
+fn tmp_path(path: &Path) -> PathBuf {
+    path.with_extension("csv.tmp")
 }
 
 /// Maximum number of captures waiting for their post-trigger cycles at once.
@@ -119,15 +157,39 @@ pub struct FlightRecorder {
     pending: Vec<Pending>,
     previous_state: u32,
     last_cycle: u64,
+    /// The last file written completely.
     last_path: String,
     jobs: Option<mpsc::Sender<Job>>,
+    /// Files the writer thread has written.
+    written: mpsc::Receiver<PathBuf>,
     writer: Option<JoinHandle<()>>,
+    status: Arc<SharedStatus>,
+    log: LogLimit,
+}
+
+/// Counts and logs (rate-limited) one capture that was not written.
+fn failed(status: &SharedStatus, log: &mut LogLimit, path: &Path, message: &str) {
+    let n_failures = status.recorder_failures.fetch_add(1, Ordering::Relaxed) + 1;
+    if let Some(suppressed) = log.allow() {
+        error!(
+            "flight recorder: {} not written: {message} ({n_failures} failures so far{})",
+            path.display(),
+            if suppressed > 0 {
+                format!(", {suppressed} not logged")
+            } else {
+                String::new()
+            }
+        );
+    }
 }
 
 impl FlightRecorder {
     /// Preallocates the ring (writing every slot once, so its pages exist) and starts the
-    /// writer thread.
-    pub fn new(settings: RecorderSettings) -> std::io::Result<FlightRecorder> {
+    /// writer thread; failures are counted in `status.recorder_failures`.
+    pub fn new(
+        settings: RecorderSettings,
+        status: Arc<SharedStatus>,
+    ) -> std::io::Result<FlightRecorder> {
         let capacity = settings.window_cycles + settings.post_cycles + 1;
         let empty = Row {
             record: TelemetryRecord::ZERO,
@@ -135,22 +197,42 @@ impl FlightRecorder {
         };
         let ring = vec![empty; capacity];
         let (jobs, receiver) = mpsc::channel::<Job>();
+        let (written_tx, written) = mpsc::channel::<PathBuf>();
         let joint_names = settings.joint_names.clone();
+        let writer_status = Arc::clone(&status);
         let writer = std::thread::Builder::new()
             .name("tdcimd-recorder".into())
             .spawn(move || {
+                let mut log = LogLimit::default();
                 while let Ok(job) = receiver.recv() {
-                    match write_file(&job, &joint_names) {
-                        Ok(()) => info!(
-                            "flight recorder: {} cycles around cycle {} written to {}",
-                            job.rows.len(),
-                            job.trigger_cycle,
-                            job.path.display()
-                        ),
-                        Err(error) => warn!(
-                            "flight recorder: cannot write {}: {error}",
-                            job.path.display()
-                        ),
+                    let (n_rows, trigger_cycle) = (job.rows.len(), job.trigger_cycle);
+                    let (path, tmp) = (job.path.clone(), job.tmp.clone());
+                    match write_file(job, &joint_names) {
+                        Ok(()) => {
+                            info!(
+                                "flight recorder: {n_rows} cycles around cycle {trigger_cycle} \
+                                 written to {}",
+                                path.display()
+                            );
+                            let _ = written_tx.send(path);
+                        }
+                        Err(error) => {
+                            let removed = match std::fs::remove_file(&tmp) {
+                                Ok(()) => String::new(),
+                                Err(remove) if remove.kind() == std::io::ErrorKind::NotFound => {
+                                    String::new()
+                                }
+                                Err(remove) => {
+                                    format!("; removing {} failed: {remove}", tmp.display())
+                                }
+                            };
+                            failed(
+                                &writer_status,
+                                &mut log,
+                                &path,
+                                &format!("{error}{removed}"),
+                            );
+                        }
                     }
                 }
             })?;
@@ -164,7 +246,10 @@ impl FlightRecorder {
             last_cycle: 0,
             last_path: String::new(),
             jobs: Some(jobs),
+            written,
             writer: Some(writer),
+            status,
+            log: LogLimit::default(),
         })
     }
 
@@ -173,7 +258,7 @@ impl FlightRecorder {
         &self.settings
     }
 
-    /// Path of the last trigger's file (empty before the first).
+    /// Path of the last file written completely (empty before the first).
     pub fn last_path(&self) -> &str {
         &self.last_path
     }
@@ -191,7 +276,8 @@ impl FlightRecorder {
         self.last_cycle = frame.cycle;
         if frame.state == STATE_FAULT && self.previous_state != STATE_FAULT {
             let path = self.settings.fault_path(frame.cycle, frame.fault_code);
-            self.start(path, frame.cycle);
+            // A failure is counted and logged there.
+            let _ = self.start(path, frame.cycle);
         }
         self.previous_state = frame.state;
         for pending in &mut self.pending {
@@ -202,34 +288,53 @@ impl FlightRecorder {
         self.poll();
     }
 
-    /// A client asked for a dump: returns the path it will have.
-    pub fn dump(&mut self) -> PathBuf {
+    /// A client asked for a dump: returns the path it will have once written, or why it
+    /// cannot be captured.
+    pub fn dump(&mut self) -> Result<PathBuf, String> {
         let cycle = self.last_cycle;
         let path = self.settings.dump_path(cycle);
-        self.start(path.clone(), cycle);
-        path
+        self.start(path.clone(), cycle)?;
+        Ok(path)
     }
 
-    fn start(&mut self, path: PathBuf, trigger_cycle: u64) {
-        self.last_path = path.display().to_string();
+    /// Creates the capture's `.tmp` file and waits for the post-trigger cycles; a failure is
+    /// counted, logged and returned.
+    fn start(&mut self, path: PathBuf, trigger_cycle: u64) -> Result<(), String> {
         if self.pending.len() >= MAX_PENDING {
-            warn!(
-                "flight recorder: {MAX_PENDING} captures pending, {} is skipped",
-                path.display()
-            );
-            return;
+            let message = format!("{MAX_PENDING} captures are pending already");
+            failed(&self.status, &mut self.log, &path, &message);
+            return Err(format!("flight recorder: {} not captured: {message}", path.display()));
         }
+        if self.pending.iter().any(|pending| pending.path == path) {
+            // A second trigger in the same cycle is the same capture.
+            return Ok(());
+        }
+        let tmp = tmp_path(&path);
+        let file = match std::fs::File::create(&tmp) {
+            Ok(file) => file,
+            Err(error) => {
+                let message = format!("cannot create {}: {error}", tmp.display());
+                failed(&self.status, &mut self.log, &path, &message);
+                return Err(format!("flight recorder: {message}"));
+            }
+        };
         self.pending.push(Pending {
             path,
+            tmp,
+            file,
             trigger_cycle,
             records_after: 0,
             since: Instant::now(),
         });
+        Ok(())
     }
 
     /// Hands complete captures (enough cycles after the trigger, or the wall-time limit
     /// passed) to the writer thread.
     pub fn poll(&mut self) {
+        while let Ok(path) = self.written.try_recv() {
+            self.last_path = path.display().to_string();
+        }
         let mut idx = 0;
         while idx < self.pending.len() {
             let pending = &self.pending[idx];
@@ -257,16 +362,27 @@ impl FlightRecorder {
             }
         }
         if let Some(jobs) = &self.jobs {
-            let _ = jobs.send(Job {
+            let job = Job {
                 path: pending.path,
+                tmp: pending.tmp,
+                file: pending.file,
                 rows,
                 trigger_cycle: pending.trigger_cycle,
-            });
+            };
+            if let Err(mpsc::SendError(job)) = jobs.send(job) {
+                let _ = std::fs::remove_file(&job.tmp);
+                failed(
+                    &self.status,
+                    &mut self.log,
+                    &job.path,
+                    "the recorder's writer thread has ended",
+                );
+            }
         }
     }
 
     /// Writes every pending capture with what it has and waits for the writer.
-    pub fn finish(mut self) {
+    pub fn finish(&mut self) {
         while let Some(pending) = self.pending.pop() {
             self.flush(pending);
         }
@@ -274,27 +390,27 @@ impl FlightRecorder {
         if let Some(writer) = self.writer.take() {
             let _ = writer.join();
         }
+        while let Ok(path) = self.written.try_recv() {
+            self.last_path = path.display().to_string();
+        }
     }
 }
 
-fn write_file(job: &Job, joint_names: &[String]) -> std::io::Result<()> {
-    if let Some(dir) = job.path.parent() {
-        std::fs::create_dir_all(dir)?;
+/// Writes the capture to its `.tmp` file, syncs it and renames it into place (the caller
+/// removes the `.tmp` file on failure).
+fn write_file(job: Job, joint_names: &[String]) -> std::io::Result<()> {
+    let mut out = BufWriter::with_capacity(1 << 20, job.file);
+    write_header(&mut out, joint_names)?;
+    let mut line = Vec::with_capacity(4096);
+    for row in &job.rows {
+        line.clear();
+        write_row(&mut line, row, joint_names.len())?;
+        out.write_all(&line)?;
     }
-    let tmp = job.path.with_extension("csv.tmp");
-    {
-        let file = std::fs::File::create(&tmp)?;
-        let mut out = BufWriter::with_capacity(1 << 20, file);
-        write_header(&mut out, joint_names)?;
-        let mut line = Vec::with_capacity(4096);
-        for row in &job.rows {
-            line.clear();
-            write_row(&mut line, row, joint_names.len())?;
-            out.write_all(&line)?;
-        }
-        out.flush()?;
-    }
-    std::fs::rename(&tmp, &job.path)
+    out.flush()?;
+    let file = out.into_inner().map_err(|error| error.into_error())?;
+    file.sync_all()?;
+    std::fs::rename(&job.tmp, &job.path)
 }
 
 fn without_newline(mut bytes: Vec<u8>) -> Vec<u8> {
@@ -369,7 +485,9 @@ mod tests {
             post_wall: Duration::from_secs(60),
             joint_names: vec!["a".into()],
         };
-        let mut recorder = FlightRecorder::new(settings.clone()).unwrap();
+        settings.probe().unwrap();
+        let status = Arc::new(SharedStatus::new());
+        let mut recorder = FlightRecorder::new(settings.clone(), Arc::clone(&status)).unwrap();
         let mut record = TelemetryRecord::ZERO;
         record.frame = TelemetryFrame::new(1);
         for cycle in 1..=100u64 {
@@ -382,8 +500,11 @@ mod tests {
             recorder.push(&record, HealthSnapshot::default());
         }
         let expected = settings.fault_path(50, FAULT_ESTOP);
-        assert_eq!(recorder.last_path(), expected.display().to_string());
+        // Named only once written.
+        assert_eq!(recorder.last_path(), "");
         recorder.finish();
+        assert_eq!(recorder.last_path(), expected.display().to_string());
+        assert_eq!(status.recorder_failures.load(Ordering::Relaxed), 0);
         let text = std::fs::read_to_string(&expected).unwrap();
         let lines: Vec<&str> = text.lines().collect();
         assert!(lines[0].starts_with("t_s,q_rad_a,"), "{}", lines[0]);
@@ -397,5 +518,58 @@ mod tests {
         assert_eq!(cycles.first(), Some(&40));
         assert_eq!(cycles.last(), Some(&55));
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_capture_that_cannot_be_created_is_refused_counted_and_not_named() {
+        let dir = std::env::temp_dir().join(format!("tdcimd-recorder-gone-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let settings = RecorderSettings {
+            dir: dir.clone(),
+            prefix: "t".into(),
+            window_cycles: 10,
+            post_cycles: 0,
+            post_wall: Duration::from_secs(60),
+            joint_names: vec!["a".into()],
+        };
+        settings.probe().unwrap();
+        let status = Arc::new(SharedStatus::new());
+        let mut recorder = FlightRecorder::new(settings.clone(), Arc::clone(&status)).unwrap();
+        let mut record = TelemetryRecord::ZERO;
+        record.frame = TelemetryFrame::new(1);
+        record.frame.cycle = 7;
+        recorder.push(&record, HealthSnapshot::default());
+        // The directory disappears after the start-up probe.
+        std::fs::remove_dir_all(&dir).unwrap();
+        let error = recorder.dump().unwrap_err();
+        let tmp = tmp_path(&settings.dump_path(7));
+        assert_eq!(
+            error,
+            format!(
+                "flight recorder: cannot create {}: No such file or directory (os error 2)",
+                tmp.display()
+            )
+        );
+        recorder.finish();
+        assert_eq!(recorder.last_path(), "");
+        assert_eq!(status.recorder_failures.load(Ordering::Relaxed), 1);
+        assert!(!dir.exists());
+    }
+
+    #[test]
+    fn the_probe_names_the_directory_and_the_os_error() {
+        let settings = RecorderSettings {
+            dir: PathBuf::from("/proc/tdcimd-recordings"),
+            prefix: "t".into(),
+            window_cycles: 1,
+            post_cycles: 0,
+            post_wall: Duration::from_secs(1),
+            joint_names: vec!["a".into()],
+        };
+        let error = settings.probe().unwrap_err();
+        assert!(
+            error.starts_with("recorder.dir /proc/tdcimd-recordings: cannot create it: "),
+            "{error}"
+        );
     }
 }

@@ -244,6 +244,10 @@ pub struct SharedStatus {
     pub shutdown: AtomicBool,
     /// Set by the RT thread when its loop has ended.
     pub loop_ended: AtomicBool,
+    /// Telemetry CSV rows that could not be written (`--telemetry-csv`; gateway thread).
+    pub csv_rows_lost: AtomicU64,
+    /// Flight-recorder files that could not be written (recorder writer thread).
+    pub recorder_failures: AtomicU64,
 }
 
 impl SharedStatus {
@@ -264,6 +268,8 @@ impl SharedStatus {
             q_rad_bits: core::array::from_fn(|_| AtomicU64::new(0)),
             shutdown: AtomicBool::new(false),
             loop_ended: AtomicBool::new(false),
+            csv_rows_lost: AtomicU64::new(0),
+            recorder_failures: AtomicU64::new(0),
         }
     }
 
