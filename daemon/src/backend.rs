@@ -6,6 +6,11 @@
 //! the daemon only opens them, retrying while they do not exist yet, so either process may start
 //! first and the daemon may restart while the plant runs. The daemon creates the telemetry and
 //! control services (see `gateway`).
+//!
+//! The plant declares its pacing and joint count as service attributes
+//! (`tdcim_shm_types::PLANT_ATTRIBUTE_MODE`, `PLANT_ATTRIBUTE_JOINTS`); [`open_plant`] refuses a
+//! plant whose mode (lockstep / real time) or joint count differs from the daemon's, or that
+//! declares neither, before the loop runs a cycle.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -14,7 +19,10 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
-use tdcim_shm_types::{COMMAND_SERVICE, CommandFrame, SENSOR_SERVICE, SensorFrame, service_name};
+use tdcim_shm_types::{
+    COMMAND_SERVICE, CommandFrame, PLANT_ATTRIBUTE_JOINTS, PLANT_ATTRIBUTE_MODE,
+    PLANT_MODE_LOCKSTEP, PLANT_MODE_REAL_TIME, SENSOR_SERVICE, SensorFrame, service_name,
+};
 
 /// Why the ports could not be opened.
 #[derive(Debug, thiserror::Error)]
@@ -42,6 +50,9 @@ pub enum BackendError {
     /// The CAN backend could not start (socket, configuration, bring-up of a node).
     #[error("{0}")]
     Can(crate::can_backend::CanBackendError),
+    /// The plant is not the one this daemon is configured for (mode or joint count).
+    #[error("{0}")]
+    PlantMismatch(String),
 }
 
 fn iox(what: &str, detail: impl core::fmt::Debug) -> BackendError {
@@ -56,6 +67,8 @@ pub struct PlantPorts {
     _node: Node<ipc::Service>,
     sensor: Subscriber<ipc::Service, SensorFrame, ()>,
     command: Publisher<ipc::Service, CommandFrame, ()>,
+    /// The sensor service's attributes: (key, value) as text.
+    attributes: Vec<(String, String)>,
 }
 
 fn retryable(error: PublishSubscribeOpenError) -> bool {
@@ -126,6 +139,11 @@ impl PlantPorts {
             }
             std::thread::sleep(Duration::from_millis(10));
         };
+        let attributes = sensor_service
+            .attributes()
+            .iter()
+            .map(|attribute| (attribute.key().to_string(), attribute.value().to_string()))
+            .collect();
         let sensor = sensor_service
             .subscriber_builder()
             .create()
@@ -144,7 +162,61 @@ impl PlantPorts {
             _node: node,
             sensor,
             command,
+            attributes,
         })
+    }
+
+    /// The value the plant gave its sensor service for attribute `key`.
+    pub fn attribute(&self, key: &str) -> Option<&str> {
+        self.attributes
+            .iter()
+            .find(|(found, _)| found == key)
+            .map(|(_, value)| value.as_str())
+    }
+
+    /// Refuses a plant paced otherwise than this daemon (`lockstep`) or with another joint
+    /// count than `joint_names`; `instance` is for the messages.
+    pub fn check_plant(
+        &self,
+        instance: &str,
+        lockstep: bool,
+        joint_names: &[String],
+    ) -> Result<(), BackendError> {
+        let ours = if lockstep {
+            PLANT_MODE_LOCKSTEP
+        } else {
+            PLANT_MODE_REAL_TIME
+        };
+        let (Some(mode), Some(joints)) = (
+            self.attribute(PLANT_ATTRIBUTE_MODE),
+            self.attribute(PLANT_ATTRIBUTE_JOINTS),
+        ) else {
+            return Err(BackendError::PlantMismatch(format!(
+                "the plant on instance `{instance}` does not declare its mode and joint count \
+                 (service attributes `{PLANT_ATTRIBUTE_MODE}`, `{PLANT_ATTRIBUTE_JOINTS}`; an \
+                 older tdcim-plant-sim or bridge?): refusing to run against it"
+            )));
+        };
+        if mode != ours {
+            let (flag, other) = if lockstep {
+                ("with --lockstep", "without")
+            } else {
+                ("without --lockstep", "with")
+            };
+            return Err(BackendError::PlantMismatch(format!(
+                "the plant on instance `{instance}` runs {mode}, this tdcimd {ours} (started \
+                 {flag}): start both with --lockstep or neither; the plant was started {other} it"
+            )));
+        }
+        if joints != joint_names.len().to_string() {
+            return Err(BackendError::PlantMismatch(format!(
+                "the plant on instance `{instance}` has {joints} joints, the configuration {} \
+                 ({}): refusing to run against it",
+                joint_names.len(),
+                joint_names.join(", ")
+            )));
+        }
+        Ok(())
     }
 
     /// Copies the newest pending sensor frame into `out`, dropping older ones; `Ok(false)` when
@@ -274,6 +346,7 @@ impl PlantIo for Plant {
 /// thread before its loop; `can_reporter` receives the CAN counters and faults.
 pub fn open_plant(
     config: &crate::config::DaemonConfig,
+    lockstep: bool,
     node_name: &str,
     cancel: &AtomicBool,
     can_reporter: Option<crate::can_backend::CanReporter>,
@@ -283,7 +356,11 @@ pub fn open_plant(
         crate::config::BackendKind::Iceoryx2 => {
             let timeout = (config.backend.open_timeout_s > 0.0)
                 .then(|| Duration::from_secs_f64(config.backend.open_timeout_s));
-            PlantPorts::open(&config.backend.instance, node_name, timeout, cancel).map(Plant::from)
+            let ports = PlantPorts::open(&config.backend.instance, node_name, timeout, cancel)?;
+            let joint_names: Vec<String> =
+                config.joints.iter().map(|joint| joint.name.clone()).collect();
+            ports.check_plant(&config.backend.instance, lockstep, &joint_names)?;
+            Ok(Plant::from(ports))
         }
         crate::config::BackendKind::Can => {
             let settings = CanSettings::from_config(config).map_err(|(key, message)| {

@@ -432,15 +432,20 @@ pub fn run(
                 .retain(|(mirror_id, _)| *mirror_id != id);
             ends.idle_slots.push(slot);
         }
-        control.serve(|request| {
+        control.serve(|request, client| {
             if let Some(kind) = panic_on
                 && request.kind == kind.as_u32()
             {
                 panic!("{TEST_PANIC_ENV}: injected panic on a {} request", kind.name());
             }
-            server_state.handle(request, &mut ends, &status)
+            server_state.handle(request, client, &mut ends, &status)
         });
-        control.maintain(&telemetry_service);
+        if control.maintain(&telemetry_service) {
+            let n_ended = server_state.upload.retain_clients(&control.connected);
+            if n_ended > 0 {
+                tracing::info!("{n_ended} upload(s) of departed clients discarded");
+            }
+        }
         if status.loop_ended.load(Ordering::Acquire) && ends.telemetry.is_empty() {
             break;
         }
@@ -457,11 +462,13 @@ pub fn run(
     }
 }
 
-/// Most `tdcim-client` processes the control service admits at once. Each holds a client port
-/// while it runs; a SIGKILLed one holds it until the gateway removes its dead node.
-pub const CONTROL_MAX_CLIENTS: usize = 16;
+/// Most `tdcim-client` processes the control service admits at once (30 concurrent clients
+/// and a margin). Each holds a client port while it runs; a SIGKILLed one holds it until the
+/// gateway removes its dead node. One more is refused by iceoryx2 when it attaches (the
+/// client reports "busy").
+pub const CONTROL_MAX_CLIENTS: usize = 40;
 /// iceoryx2 nodes the control service admits: one per client, the gateway's, spares.
-const CONTROL_MAX_NODES: usize = CONTROL_MAX_CLIENTS + 4;
+const CONTROL_MAX_NODES: usize = CONTROL_MAX_CLIENTS + 8;
 /// How often the gateway removes the resources of dead nodes from its services.
 const DEAD_NODE_CLEANUP_PERIOD: Duration = Duration::from_millis(250);
 /// How often at most while the client slots are nearly all taken.
@@ -509,6 +516,8 @@ struct ControlChannel {
     retry_at: Option<std::time::Instant>,
     /// Servers created after the first.
     n_recreated: u64,
+    /// The client ports connected at the last cleanup (uploads of others are reclaimed).
+    connected: Vec<u128>,
 }
 
 impl ControlChannel {
@@ -531,11 +540,12 @@ impl ControlChannel {
             last_cleanup: std::time::Instant::now(),
             retry_at: None,
             n_recreated: 0,
+            connected: Vec::with_capacity(CONTROL_MAX_CLIENTS),
         })
     }
 
-    /// Answers every pending request with `handle`.
-    fn serve(&mut self, mut handle: impl FnMut(&ClientRequest) -> ClientResponse) {
+    /// Answers every pending request with `handle` (the request and its client's port id).
+    fn serve(&mut self, mut handle: impl FnMut(&ClientRequest, u128) -> ClientResponse) {
         self.note_clients();
         let Some(server) = self.server.as_ref() else {
             return;
@@ -544,7 +554,7 @@ impl ControlChannel {
         loop {
             match server.receive() {
                 Ok(Some(active)) => {
-                    let response = handle(active.payload());
+                    let response = handle(active.payload(), active.origin().value());
                     if let Err(error) = active.send_copy(response) {
                         // The client went away (or was killed) before its answer.
                         tracing::debug!("control response not delivered: {error:?}");
@@ -564,8 +574,10 @@ impl ControlChannel {
         }
     }
 
-    /// Dead-node cleanup, server recreation and retries; between two `serve`s.
-    fn maintain<S: PortFactory>(&mut self, telemetry_service: &S) {
+    /// Dead-node cleanup, server recreation and retries; between two `serve`s. Returns true
+    /// when it refreshed `connected`.
+    fn maintain<S: PortFactory>(&mut self, telemetry_service: &S) -> bool {
+        let mut refreshed = false;
         let now = std::time::Instant::now();
         let n_clients = self.service.dynamic_config().number_of_clients();
         let period = if n_clients + 2 >= CONTROL_MAX_CLIENTS {
@@ -587,6 +599,13 @@ impl ControlChannel {
             if failed > 0 {
                 tracing::warn!("could not remove {failed} dead client node(s)");
             }
+            let connected = &mut self.connected;
+            connected.clear();
+            self.service.dynamic_config().list_clients(|details| {
+                connected.push(details.client_id.value());
+                CallbackProgression::Continue
+            });
+            refreshed = true;
         }
         match self.server {
             Some(_) => {
@@ -608,6 +627,7 @@ impl ControlChannel {
                 }
             }
         }
+        refreshed
     }
 
     /// Adds the client ports connected now to `seen`.
@@ -710,11 +730,12 @@ impl ServerState {
     fn handle(
         &mut self,
         request: &ClientRequest,
+        client: u128,
         ends: &mut GatewayEnds,
         status: &SharedStatus,
     ) -> ClientResponse {
         let n_joints = self.n_joints as u16;
-        let mut response = match self.decide(request, ends, status) {
+        let mut response = match self.decide(request, client, ends, status) {
             Ok(message) => {
                 let mut response = ClientResponse::accepted(request, n_joints);
                 response.set_message(&message);
@@ -772,6 +793,7 @@ impl ServerState {
     fn decide(
         &mut self,
         request: &ClientRequest,
+        client: u128,
         ends: &mut GatewayEnds,
         status: &SharedStatus,
     ) -> Result<String, (u32, String)> {
@@ -881,9 +903,15 @@ impl ServerState {
                 self.config = config;
                 Ok(format!("parameters applied ({})", config.kind.name()))
             }
-            RequestKind::UploadBegin => self.upload.begin(request, self.n_joints),
-            RequestKind::UploadChunk => self.upload.chunk(request, self.n_joints),
-            RequestKind::UploadCommit => self.commit(request, ends, state),
+            RequestKind::UploadBegin => self.upload.begin(client, request, self.n_joints),
+            RequestKind::UploadChunk => self.upload.chunk(client, request, self.n_joints),
+            RequestKind::UploadCommit => {
+                let message = self.commit(request, client, ends, state)?;
+                Ok(format!(
+                    "{message} (points checksum {:016x})",
+                    self.upload.last_checksum()
+                ))
+            }
             RequestKind::StreamSetpoint => self.stream_setpoint(request, ends, state),
             RequestKind::Dump => match self.recorder.as_mut() {
                 Some(recorder) => {
@@ -998,6 +1026,7 @@ impl ServerState {
     fn commit(
         &mut self,
         request: &ClientRequest,
+        client: u128,
         ends: &mut GatewayEnds,
         state: u32,
     ) -> Result<String, (u32, String)> {
@@ -1006,7 +1035,7 @@ impl ServerState {
         let splice = flags & UPLOAD_FLAG_SPLICE != 0;
         let unknown = flags & !(UPLOAD_FLAG_QUEUE | UPLOAD_FLAG_SPLICE);
         if unknown != 0 || (queue && splice) {
-            self.upload.discard();
+            self.upload.discard(client, request.trajectory_id);
             return Err((
                 REJECT_INVALID_ARGUMENT,
                 format!("commit flags {flags:#x}: expected 0, 1 (queue) or 2 (splice), not both"),
@@ -1019,7 +1048,7 @@ impl ServerState {
             STATE_READY => {
                 let slot =
                     self.upload
-                        .commit(request, CommitBase::AtRest(hold), &mut ends.idle_slots)?;
+                        .commit(client, request, CommitBase::AtRest(hold), &mut ends.idle_slots)?;
                 let n_points = slot.n_points;
                 if queue || splice {
                     self.hand_over(slot, Handover::Start, ends)?;
@@ -1037,7 +1066,7 @@ impl ServerState {
             STATE_RUNNING if !streaming => {
                 let base_id = self.last.trajectory_id;
                 let Some(current) = self.mirror(base_id).cloned() else {
-                    self.upload.discard();
+                    self.upload.discard(client, request.trajectory_id);
                     return Err((
                         REJECT_INVALID_STATE,
                         format!(
@@ -1054,6 +1083,7 @@ impl ServerState {
                         cycle_s: self.period_s,
                     };
                     let slot = self.upload.commit(
+                        client,
                         request,
                         CommitBase::Splice(&current, timing),
                         &mut ends.idle_slots,
@@ -1070,6 +1100,7 @@ impl ServerState {
                 } else {
                     let end = current.end_state();
                     let slot = self.upload.commit(
+                        client,
                         request,
                         CommitBase::After(end),
                         &mut ends.idle_slots,
@@ -1091,7 +1122,7 @@ impl ServerState {
                 }
             }
             _ => {
-                self.upload.discard();
+                self.upload.discard(client, request.trajectory_id);
                 Err((
                     REJECT_INVALID_STATE,
                     format!(

@@ -606,6 +606,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         .spawn(move || -> Option<(LoopTotals, LoopHistograms)> {
             let ports = match tdcimd::backend::open_plant(
                 &rt_config,
+                settings.lockstep,
                 "tdcimd-rt",
                 &rt_status.shutdown,
                 can_reporter,

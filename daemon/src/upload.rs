@@ -1,7 +1,17 @@
 //! The gateway's trajectory upload: `UploadBegin` → `UploadChunk`s (consecutive
-//! `chunk_index` from 0) → `UploadCommit`, assembled in a staging buffer preallocated at start.
-//! Nothing reaches the RT thread before a successful commit; a new `UploadBegin` (or a client
-//! that vanishes mid-upload) simply discards the staging buffer.
+//! `chunk_index` from 0) → `UploadCommit`, assembled in a per-client session. Nothing reaches
+//! the RT thread before a successful commit.
+//!
+//! Sessions are keyed by the client's port id (iceoryx2's `UniqueClientId`, one per
+//! `tdcim-client` process) and the trajectory id, so concurrent uploads never see each other's
+//! chunks. At most [`MAX_UPLOAD_SESSIONS`] are in progress; one more `UploadBegin` is refused
+//! with `REJECT_BUSY` ("busy: N uploads in progress") unless a session has been idle for
+//! [`UPLOAD_SESSION_IDLE`], which it then replaces. Sessions of clients that went away are
+//! reclaimed ([`Upload::retain_clients`]). A session's staging buffer holds at most
+//! `trajectory.max_points` points, so memory is bounded by sessions × capacity.
+//!
+//! A successful commit reports [`points_checksum`] of the staged points, so a client can
+//! check that the daemon validated exactly what it sent.
 //!
 //! The commit fills an idle slot's preallocated [`JointSpline`] in place
 //! ([`JointSpline::fill`] / [`JointSpline::splice`]): finite numbers, increasing time,
@@ -13,15 +23,44 @@
 //! `ClientRequest::flags` of `UploadCommit`: `tdcim_shm_types::UPLOAD_FLAG_QUEUE` and
 //! `UPLOAD_FLAG_SPLICE` (re-exported here).
 
+use std::time::{Duration, Instant};
+
 use tdcim_control::MAX_JOINTS;
 use tdcim_control::spline::{
     FillOptions, Interpolation, JointSpline, Knot, Limits, SpliceTiming, Start,
 };
 use tdcim_control::trajectory::ReferenceSample;
 use tdcim_shm_types::{
-    ClientRequest, MAX_POINTS_PER_CHUNK, POINT_FLAG_HAS_VELOCITY, REJECT_CAPACITY,
+    ClientRequest, MAX_POINTS_PER_CHUNK, POINT_FLAG_HAS_VELOCITY, REJECT_BUSY, REJECT_CAPACITY,
     REJECT_INVALID_ARGUMENT, REJECT_INVALID_TRAJECTORY, REJECT_UPLOAD_SEQUENCE, TrajPoint,
 };
+
+/// Most uploads in progress at once (each a client and a trajectory id).
+pub const MAX_UPLOAD_SESSIONS: usize = 8;
+/// A session without a request for this long may be replaced by a new upload when every
+/// session is taken.
+pub const UPLOAD_SESSION_IDLE: Duration = Duration::from_secs(10);
+
+/// FNV-1a (64 bit) over the points in order: for each, the little-endian bytes of `t_s`,
+/// `q_rad[..n_joints]`, and `qd_rad_s[..n_joints]` if it has `POINT_FLAG_HAS_VELOCITY`.
+pub fn points_checksum(points: &[TrajPoint], n_joints: usize) -> u64 {
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |value: f64| {
+        for byte in value.to_bits().to_le_bytes() {
+            hash ^= u64::from(byte);
+            hash = hash.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    let n = n_joints.min(MAX_JOINTS);
+    for point in points {
+        eat(point.t_s);
+        point.q_rad[..n].iter().for_each(|q| eat(*q));
+        if point.flags & POINT_FLAG_HAS_VELOCITY != 0 {
+            point.qd_rad_s[..n].iter().for_each(|qd| eat(*qd));
+        }
+    }
+    hash
+}
 
 use crate::ring::{Handover, Reference, ReferenceSlot};
 
@@ -49,12 +88,14 @@ pub struct UploadLimits {
 pub struct Upload {
     limits: UploadLimits,
     spline_limits: Limits,
-    staging: Vec<TrajPoint>,
+    sessions: Vec<Session>,
+    /// Staging buffers of ended sessions, for reuse.
+    spare: Vec<Vec<TrajPoint>>,
     knots: Vec<Knot>,
     capacity: usize,
-    in_progress: Option<InProgress>,
     committed: Option<(u32, u32)>,
     committed_slot: Option<Box<ReferenceSlot>>,
+    last_checksum: u64,
 }
 
 /// Where the committed trajectory will start from.
@@ -71,11 +112,14 @@ pub enum CommitBase<'a> {
     Splice(&'a JointSpline, SpliceTiming),
 }
 
-#[derive(Clone, Copy)]
-struct InProgress {
+/// One upload in progress.
+struct Session {
+    client: u128,
     trajectory_id: u32,
     total_points: u32,
     next_chunk: u32,
+    staging: Vec<TrajPoint>,
+    last_request: Instant,
 }
 
 impl Upload {
@@ -105,19 +149,58 @@ impl Upload {
         Upload {
             limits,
             spline_limits,
-            staging: Vec::with_capacity(max_points),
+            sessions: Vec::with_capacity(MAX_UPLOAD_SESSIONS),
+            spare: Vec::with_capacity(MAX_UPLOAD_SESSIONS),
             knots: Vec::with_capacity(max_points),
             capacity: max_points,
-            in_progress: None,
             committed: None,
             committed_slot: None,
+            last_checksum: 0,
         }
     }
 
-    /// Forgets an upload in progress (a commit refused before validation).
-    pub fn discard(&mut self) {
-        self.in_progress = None;
-        self.staging.clear();
+    fn find(&self, client: u128, trajectory_id: u32) -> Option<usize> {
+        self.sessions
+            .iter()
+            .position(|session| session.client == client && session.trajectory_id == trajectory_id)
+    }
+
+    fn end_session(&mut self, idx: usize) {
+        let mut session = self.sessions.swap_remove(idx);
+        session.staging.clear();
+        self.spare.push(session.staging);
+    }
+
+    /// Forgets `client`'s upload of `trajectory_id` (a commit refused before validation).
+    pub fn discard(&mut self, client: u128, trajectory_id: u32) {
+        if let Some(idx) = self.find(client, trajectory_id) {
+            self.end_session(idx);
+        }
+    }
+
+    /// Ends the sessions of clients not in `connected`; returns how many.
+    pub fn retain_clients(&mut self, connected: &[u128]) -> usize {
+        let mut n_ended = 0;
+        let mut idx = 0;
+        while idx < self.sessions.len() {
+            if connected.contains(&self.sessions[idx].client) {
+                idx += 1;
+            } else {
+                self.end_session(idx);
+                n_ended += 1;
+            }
+        }
+        n_ended
+    }
+
+    /// Uploads in progress.
+    pub fn n_sessions(&self) -> usize {
+        self.sessions.len()
+    }
+
+    /// [`points_checksum`] of the last successful commit's points.
+    pub fn last_checksum(&self) -> u64 {
+        self.last_checksum
     }
 
     /// Joint names, in order.
@@ -181,10 +264,9 @@ impl Upload {
         }
     }
 
-    /// `UploadBegin`.
-    pub fn begin(&mut self, request: &ClientRequest, n_joints: usize) -> UploadResult {
-        self.in_progress = None;
-        self.staging.clear();
+    /// `UploadBegin` from `client` (a new begin of the same trajectory id restarts it).
+    pub fn begin(&mut self, client: u128, request: &ClientRequest, n_joints: usize) -> UploadResult {
+        self.discard(client, request.trajectory_id);
         if request.trajectory_id == 0 {
             return Err((
                 REJECT_INVALID_ARGUMENT,
@@ -211,10 +293,39 @@ impl Upload {
                 ),
             ));
         }
-        self.in_progress = Some(InProgress {
+        if self.sessions.len() >= MAX_UPLOAD_SESSIONS {
+            let now = Instant::now();
+            let idle = self
+                .sessions
+                .iter()
+                .enumerate()
+                .filter(|(_, session)| now.duration_since(session.last_request) >= UPLOAD_SESSION_IDLE)
+                .min_by_key(|(_, session)| session.last_request)
+                .map(|(idx, _)| idx);
+            match idle {
+                Some(idx) => self.end_session(idx),
+                None => {
+                    return Err((
+                        REJECT_BUSY,
+                        format!(
+                            "busy: {} uploads in progress (at most {MAX_UPLOAD_SESSIONS}); retry \
+                             when one has finished",
+                            self.sessions.len()
+                        ),
+                    ));
+                }
+            }
+        }
+        let mut staging = self.spare.pop().unwrap_or_default();
+        staging.clear();
+        staging.reserve_exact(total);
+        self.sessions.push(Session {
+            client,
             trajectory_id: request.trajectory_id,
             total_points: request.total_points,
             next_chunk: 0,
+            staging,
+            last_request: Instant::now(),
         });
         Ok(format!(
             "upload {} of {total} points begun; send chunks of up to {MAX_POINTS_PER_CHUNK} points",
@@ -222,23 +333,20 @@ impl Upload {
         ))
     }
 
-    /// `UploadChunk`.
-    pub fn chunk(&mut self, request: &ClientRequest, n_joints: usize) -> UploadResult {
-        let Some(mut progress) = self.in_progress else {
-            return Err((
-                REJECT_UPLOAD_SEQUENCE,
-                "no UploadBegin before this chunk".into(),
-            ));
-        };
-        if request.trajectory_id != progress.trajectory_id {
+    /// `UploadChunk` from `client`.
+    pub fn chunk(&mut self, client: u128, request: &ClientRequest, n_joints: usize) -> UploadResult {
+        let Some(idx) = self.find(client, request.trajectory_id) else {
             return Err((
                 REJECT_UPLOAD_SEQUENCE,
                 format!(
-                    "chunk for trajectory {}, but trajectory {} is being uploaded",
-                    request.trajectory_id, progress.trajectory_id
+                    "no upload of trajectory {} in progress from this client (UploadBegin \
+                     first)",
+                    request.trajectory_id
                 ),
             ));
-        }
+        };
+        let progress = &mut self.sessions[idx];
+        progress.last_request = Instant::now();
         if request.chunk_index != progress.next_chunk {
             return Err((
                 REJECT_UPLOAD_SEQUENCE,
@@ -255,18 +363,17 @@ impl Upload {
             ));
         }
         let points = request.valid_points();
-        if self.staging.len() + points.len() > progress.total_points as usize {
+        if progress.staging.len() + points.len() > progress.total_points as usize {
             return Err((
                 REJECT_UPLOAD_SEQUENCE,
                 format!("more points than the {} announced", progress.total_points),
             ));
         }
-        self.staging.extend_from_slice(points);
+        progress.staging.extend_from_slice(points);
         progress.next_chunk += 1;
-        self.in_progress = Some(progress);
         Ok(format!(
             "{} of {} points staged",
-            self.staging.len(),
+            progress.staging.len(),
             progress.total_points
         ))
     }
@@ -276,19 +383,39 @@ impl Upload {
     /// for the caller to keep or hand over; on failure it goes back to `idle_slots`.
     pub fn commit(
         &mut self,
+        client: u128,
         request: &ClientRequest,
         base: CommitBase<'_>,
         idle_slots: &mut Vec<Box<ReferenceSlot>>,
     ) -> Result<Box<ReferenceSlot>, (u32, String)> {
-        let Some(progress) = self.in_progress.take() else {
-            return Err((REJECT_UPLOAD_SEQUENCE, "no upload in progress".into()));
+        let Some(idx) = self.find(client, request.trajectory_id) else {
+            return Err((
+                REJECT_UPLOAD_SEQUENCE,
+                format!(
+                    "no upload of trajectory {} in progress from this client",
+                    request.trajectory_id
+                ),
+            ));
         };
-        if request.trajectory_id != progress.trajectory_id
-            || request.total_points != progress.total_points
-            || self.staging.len() != progress.total_points as usize
+        let session = self.sessions.swap_remove(idx);
+        let result = self.commit_session(&session, request, base, idle_slots);
+        let mut staging = session.staging;
+        staging.clear();
+        self.spare.push(staging);
+        result
+    }
+
+    fn commit_session(
+        &mut self,
+        progress: &Session,
+        request: &ClientRequest,
+        base: CommitBase<'_>,
+        idle_slots: &mut Vec<Box<ReferenceSlot>>,
+    ) -> Result<Box<ReferenceSlot>, (u32, String)> {
+        if request.total_points != progress.total_points
+            || progress.staging.len() != progress.total_points as usize
         {
-            let staged = self.staging.len();
-            self.staging.clear();
+            let staged = progress.staging.len();
             return Err((
                 REJECT_UPLOAD_SEQUENCE,
                 format!(
@@ -298,7 +425,6 @@ impl Upload {
             ));
         }
         let Some(mut slot) = idle_slots.pop() else {
-            self.staging.clear();
             return Err((
                 tdcim_shm_types::REJECT_BUSY,
                 "every trajectory slot is in use (running, queued and committed); retry later"
@@ -308,7 +434,7 @@ impl Upload {
         self.prepare_slot(&mut slot);
         self.knots.clear();
         let mut any_velocity = false;
-        for point in &self.staging {
+        for point in &progress.staging {
             let has_velocity = point.flags & POINT_FLAG_HAS_VELOCITY != 0;
             any_velocity |= has_velocity;
             self.knots.push(Knot {
@@ -318,7 +444,6 @@ impl Upload {
                 qdd_rad_s2: None,
             });
         }
-        self.staging.clear();
         let options = FillOptions {
             interpolation: if any_velocity {
                 Interpolation::Quintic
@@ -358,6 +483,7 @@ impl Upload {
         slot.trajectory_id = request.trajectory_id;
         slot.n_points = request.total_points;
         slot.handover = Handover::Start;
+        self.last_checksum = points_checksum(&progress.staging, usize::from(request.header.n_joints));
         Ok(slot)
     }
 }

@@ -17,7 +17,9 @@
 //! frozen RT topology (1 publisher, 1 subscriber, buffer 1, safe overflow, history 0) and
 //! tdcimd only opens them, retrying while they do not exist, so either may start first. While
 //! no command has answered its newest frame the plant republishes that frame every 10 ms, so a
-//! (re)starting daemon always finds one. SIGTERM / SIGINT end it with exit code 0.
+//! (re)starting daemon always finds one. SIGTERM / SIGINT end it with exit code 0. Both
+//! services carry the attributes `tdcim.plant.mode` (lockstep / real-time) and
+//! `tdcim.plant.joints`, which tdcimd checks against its own mode and configuration.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -30,8 +32,10 @@ use tdcim_control::{MAX_JOINTS, Nanos};
 use tdcim_plant_sim::offline::{Measurement, Rig};
 use tdcim_plant_sim::scenario::Scenario;
 use tdcim_shm_types::{
-    COMMAND_SERVICE, CommandFrame, JOINT_STATUS_TORQUE_ENABLED, JOINT_STATUS_VALID, PLANT_LOCKSTEP,
-    PLANT_TORQUE_ENABLED, PLANT_WATCHDOG_TRIPPED, SENSOR_SERVICE, SensorFrame, service_name,
+    COMMAND_SERVICE, CommandFrame, JOINT_STATUS_TORQUE_ENABLED, JOINT_STATUS_VALID,
+    PLANT_ATTRIBUTE_JOINTS, PLANT_ATTRIBUTE_MODE, PLANT_LOCKSTEP, PLANT_MODE_LOCKSTEP,
+    PLANT_MODE_REAL_TIME, PLANT_TORQUE_ENABLED, PLANT_WATCHDOG_TRIPPED, SENSOR_SERVICE,
+    SensorFrame, service_name,
 };
 
 /// Options of `serve`.
@@ -179,6 +183,37 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
         .map_err(|error| anyhow::anyhow!("--instance: {error}"))?;
     let command_name = service_name(options.instance, COMMAND_SERVICE)
         .map_err(|error| anyhow::anyhow!("--instance: {error}"))?;
+    // The mode and joint count, for tdcimd to check (it refuses a plant that is not its own).
+    let mode = if options.lockstep {
+        PLANT_MODE_LOCKSTEP
+    } else {
+        PLANT_MODE_REAL_TIME
+    };
+    let attribute = |text: &str| -> anyhow::Result<iceoryx2::service::attribute::AttributeKey> {
+        text.try_into()
+            .map_err(|error| anyhow::anyhow!("service attribute {text}: {error:?}"))
+    };
+    let value = |text: &str| -> anyhow::Result<iceoryx2::service::attribute::AttributeValue> {
+        text.try_into()
+            .map_err(|error| anyhow::anyhow!("service attribute value {text}: {error:?}"))
+    };
+    let attributes = AttributeVerifier::new()
+        .require(&attribute(PLANT_ATTRIBUTE_MODE)?, &value(mode)?)
+        .map_err(iox("service attributes"))?
+        .require(
+            &attribute(PLANT_ATTRIBUTE_JOINTS)?,
+            &value(&n_joints.to_string())?,
+        )
+        .map_err(iox("service attributes"))?;
+    let exists_otherwise = |what: &'static str| {
+        move |error: iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError| {
+            anyhow::anyhow!(
+                "create the {what} service: {error:?} (if it exists with another mode or joint \
+                 count, a tdcimd still holds it from a plant of another kind: stop that daemon \
+                 first; this plant is {mode} with {n_joints} joints)"
+            )
+        }
+    };
     let sensor_service = node
         .service_builder(
             &sensor_name
@@ -194,8 +229,8 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
         .subscriber_max_buffer_size(1)
         .subscriber_max_borrowed_samples(1)
         .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(iox("create the sensor service"))?;
+        .open_or_create_with_attributes(&attributes)
+        .map_err(exists_otherwise("sensor"))?;
     let command_service = node
         .service_builder(
             &command_name
@@ -211,8 +246,8 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
         .subscriber_max_buffer_size(1)
         .subscriber_max_borrowed_samples(1)
         .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(iox("create the command service"))?;
+        .open_or_create_with_attributes(&attributes)
+        .map_err(exists_otherwise("command"))?;
     let publisher = sensor_service
         .publisher_builder()
         .max_loaned_samples(1)

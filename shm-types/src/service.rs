@@ -14,6 +14,17 @@ pub const TELEMETRY_SERVICE: &str = "tdcim/telemetry";
 /// [`ClientResponse`](crate::ClientResponse)).
 pub const CONTROL_SERVICE: &str = "tdcim/control";
 
+/// Service attribute of the plant's sensor and command services: how the plant is paced,
+/// [`PLANT_MODE_LOCKSTEP`] or [`PLANT_MODE_REAL_TIME`]. Defined by the plant when it creates
+/// them; tdcimd refuses a plant whose mode or joint count is not its own.
+pub const PLANT_ATTRIBUTE_MODE: &str = "tdcim.plant.mode";
+/// Service attribute of the plant's services: its joint count, in decimal.
+pub const PLANT_ATTRIBUTE_JOINTS: &str = "tdcim.plant.joints";
+/// [`PLANT_ATTRIBUTE_MODE`] of a plant whose simulated clock advances one period per command.
+pub const PLANT_MODE_LOCKSTEP: &str = "lockstep";
+/// [`PLANT_ATTRIBUTE_MODE`] of a plant that integrates wall-clock time.
+pub const PLANT_MODE_REAL_TIME: &str = "real-time";
+
 /// Capacity of a [`ServiceNameBuf`]; iceoryx2's own limit for a service name.
 pub const SERVICE_NAME_CAPACITY: usize = 255;
 /// Longest accepted instance name, bytes.

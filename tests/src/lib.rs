@@ -223,6 +223,17 @@ pub struct ChildGuard {
 impl ChildGuard {
     /// Starts `program args…` with stdout and stderr in `dir/<name>.{out,err}`.
     pub fn spawn(name: &str, program: &Path, args: &[&str], dir: &Path) -> ChildGuard {
+        ChildGuard::spawn_env(name, program, args, dir, &[])
+    }
+
+    /// Like [`ChildGuard::spawn`], with these variables added to the environment.
+    pub fn spawn_env(
+        name: &str,
+        program: &Path,
+        args: &[&str],
+        dir: &Path,
+        env: &[(&str, &str)],
+    ) -> ChildGuard {
         let stdout =
             File::create(dir.join(format!("{name}.out"))).unwrap_or_else(|e| panic!("{e}"));
         let stderr_path = dir.join(format!("{name}.err"));
@@ -231,6 +242,7 @@ impl ChildGuard {
             .args(args)
             .current_dir(workspace_root())
             .env("RUST_LOG", "info")
+            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(stdout)
             .stderr(stderr)

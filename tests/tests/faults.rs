@@ -6,6 +6,13 @@
 //! holds the onset; after ResetFault the daemon is Ready without a jump (q_des = q, zero
 //! torque on the re-arming cycle), its `--trajectory` is refused while the arm is away from its
 //! start, and after an uploaded move back to the start it runs again.
+//!
+//! The command path and the outputs: outputs that cannot be written are refused at start
+//! (exit 1, the path and the OS error, no motion); a telemetry CSV on a filesystem that fills
+//! up is logged when it fails and counted, and status, E-stop and reset keep working; a panic
+//! of the gateway (injected, `TDCIMD_TEST_PANIC`) stops the motion and aborts loudly; a second
+//! daemon on a taken instance is refused with the holder's pid; a client started at the
+//! daemon's `ready` line is served.
 
 #![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
 
@@ -835,4 +842,389 @@ fn reset_fault_waits_for_the_next_fresh_frame() {
         "the reset was dropped:\n{stderr}"
     );
     let _ = finish(&mut rig);
+}
+
+/// Starts a lockstep daemon running the scenario (`--no-autostart`: it waits in Ready) with
+/// `extra` arguments and `env`.
+fn spawn_daemon(
+    dir: &TempDir,
+    instance: &str,
+    config: &Path,
+    extra: &[&str],
+    env: &[(&str, &str)],
+    name: &str,
+) -> ChildGuard {
+    let config = config.display().to_string();
+    let mut args = vec![
+        "--config",
+        &config,
+        "--lockstep",
+        "--trajectory",
+        SCENARIO,
+        "--instance",
+        instance,
+    ];
+    args.extend_from_slice(extra);
+    ChildGuard::spawn_env(name, &bin_dir().join("tdcimd"), &args, dir.path(), env)
+}
+
+/// Waits (bounded) until the daemon exits; its exit status.
+fn exit_of(daemon: &mut ChildGuard) -> std::process::ExitStatus {
+    daemon
+        .wait_timeout(Duration::from_secs(30))
+        .unwrap_or_else(|| panic!("{} still runs:\n{}", daemon.name(), daemon.stderr()))
+}
+
+#[test]
+fn outputs_that_cannot_be_written_are_refused_before_any_motion() {
+    let _serial = serial();
+    let dir = TempDir::new("faults-outputs");
+    let instance = instance("foutputs");
+    let config = test_config(&dir);
+    let _plant = spawn_plant(&dir, &instance, &[], "plant");
+
+    // A telemetry CSV in a directory that does not exist.
+    let csv = dir.path().join("missing").join("daemon.csv");
+    let csv_text = csv.display().to_string();
+    let mut daemon = spawn_daemon(
+        &dir,
+        &instance,
+        &config,
+        &["--telemetry-csv", &csv_text],
+        &[],
+        "daemon-csv",
+    );
+    let status = exit_of(&mut daemon);
+    let stderr = daemon.stderr();
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "tdcimd: error: --telemetry-csv {csv_text}: cannot create: No such file or directory \
+             (os error 2)"
+        )),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("Init -> Ready"), "it ran:\n{stderr}");
+    assert!(!stderr.contains("running trajectory"), "it moved:\n{stderr}");
+
+    // A recorder directory that cannot be created (its parent is a file).
+    let blocker = dir.path().join("a-file");
+    std::fs::write(&blocker, "not a directory\n").unwrap();
+    let recordings = blocker.join("recordings");
+    let text = std::fs::read_to_string(&config).unwrap().replace(
+        &dir.path().join("recordings").display().to_string(),
+        &recordings.display().to_string(),
+    );
+    let blocked_config = dir.path().join("blocked.toml");
+    std::fs::write(&blocked_config, text).unwrap();
+    let mut daemon = spawn_daemon(&dir, &instance, &blocked_config, &[], &[], "daemon-rec");
+    let status = exit_of(&mut daemon);
+    let stderr = daemon.stderr();
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "tdcimd: error: recorder.dir {}: cannot create it: Not a directory (os error 20)",
+            recordings.display()
+        )),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("Init -> Ready"), "it ran:\n{stderr}");
+}
+
+/// A tmpfs of `size` mounted at `path` (needs root), unmounted on drop.
+struct Tmpfs {
+    path: PathBuf,
+}
+
+impl Tmpfs {
+    fn mount(path: &Path, size: &str) -> Option<Tmpfs> {
+        if !nix::unistd::Uid::effective().is_root() {
+            return None;
+        }
+        std::fs::create_dir_all(path).unwrap();
+        let status = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(path)
+            .status()
+            .unwrap();
+        status.success().then(|| Tmpfs {
+            path: path.to_path_buf(),
+        })
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount")
+            .arg("-l")
+            .arg(&self.path)
+            .status();
+    }
+}
+
+#[test]
+fn a_full_disk_under_the_telemetry_csv_is_logged_and_the_command_path_stays() {
+    let _serial = serial();
+    let dir = TempDir::new("faults-fullcsv");
+    let Some(small) = Tmpfs::mount(&dir.path().join("small"), "64k") else {
+        println!("skipped: mounting a tmpfs needs root");
+        return;
+    };
+    let instance = instance("ffullcsv");
+    let config = test_config(&dir);
+    let mut plant = spawn_plant(&dir, &instance, &[], "plant");
+    let csv = small.path.join("daemon.csv");
+    let csv_text = csv.display().to_string();
+    let mut daemon = spawn_daemon(
+        &dir,
+        &instance,
+        &config,
+        &["--telemetry-csv", &csv_text],
+        &[],
+        "daemon",
+    );
+    let mut client = Client::connect(&instance, &daemon);
+    client.wait_armed();
+    // Lockstep writes a few thousand rows a second: 64 KiB fill within a second.
+    let failure = format!(
+        "telemetry CSV {csv_text}: write failed (No space left on device (os error 28))"
+    );
+    assert!(
+        wait_until(Duration::from_secs(30), || daemon.stderr().contains(&failure)),
+        "no failure logged while it runs:\n{}",
+        daemon.stderr()
+    );
+    // The command path is intact: status, E-stop, reset.
+    let status = client.status();
+    assert!(
+        status.state == STATE_READY || status.state == STATE_RUNNING,
+        "state {}",
+        state_name(status.state)
+    );
+    let response = client.request(RequestKind::EStop);
+    assert!(response.is_accepted(), "{}", response.message());
+    client.wait_state(STATE_FAULT, Some(FAULT_ESTOP), "E-stop");
+    let response = client.request(RequestKind::ResetFault);
+    assert!(response.is_accepted(), "{}", response.message());
+    client.wait_state(STATE_READY, None, "reset");
+    assert!(daemon.is_running());
+    // The rows lost make the exit non-zero, with the count.
+    daemon.signal(Signal::SIGTERM);
+    let exit = exit_of(&mut daemon);
+    let stderr = daemon.stderr();
+    assert_eq!(exit.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!("tdcimd: error: gateway: telemetry CSV {csv_text}: ")),
+        "{stderr}"
+    );
+    assert!(stderr.contains(" rows lost (first error: No space left on device"), "{stderr}");
+    // The file ends at a row boundary and every row is whole.
+    let bytes = std::fs::read(&csv).unwrap();
+    assert_eq!(bytes.last(), Some(&b'\n'), "the file ends mid-row");
+    let text = String::from_utf8(bytes).unwrap();
+    let mut lines = text.lines();
+    let n_columns = lines.next().unwrap().split(',').count();
+    let mut n_rows = 0;
+    for line in lines {
+        assert_eq!(line.split(',').count(), n_columns, "a cut row: {line}");
+        n_rows += 1;
+    }
+    assert!(n_rows > 10, "{n_rows} rows");
+    plant.signal(Signal::SIGTERM);
+    let _ = plant.wait_timeout(Duration::from_secs(5));
+}
+
+#[test]
+fn a_gateway_panic_stops_the_motion_and_ends_the_daemon_loudly() {
+    let _serial = serial();
+    let dir = TempDir::new("faults-panic");
+    let instance = instance("fpanic");
+    let config = test_config(&dir);
+    let _plant = spawn_plant(&dir, &instance, &[], "plant");
+    let mut daemon = spawn_daemon(
+        &dir,
+        &instance,
+        &config,
+        &["--no-autostart"],
+        &[("TDCIMD_TEST_PANIC", "dump")],
+        "daemon",
+    );
+    let mut client = Client::connect(&instance, &daemon);
+    client.wait_state(STATE_READY, None, "armed");
+    let response = client.start_trajectory(1);
+    assert!(response.is_accepted(), "{}", response.message());
+    // The gateway panics on this request: no answer comes.
+    let request = ClientRequest::new(RequestKind::Dump, 999, 0);
+    let _pending = client.client.send_copy(request).unwrap();
+    let exit = exit_of(&mut daemon);
+    let stderr = daemon.stderr();
+    assert!(!exit.success(), "{exit:?}\n{stderr}");
+    assert_eq!(
+        std::os::unix::process::ExitStatusExt::signal(&exit),
+        Some(Signal::SIGABRT as i32),
+        "{stderr}"
+    );
+    let panicked = stderr
+        .find("thread tdcimd-gateway panicked (")
+        .unwrap_or_else(|| panic!("the thread and cause are not logged:\n{stderr}"));
+    assert!(
+        stderr[panicked..].contains(
+            "TDCIMD_TEST_PANIC: injected panic on a dump request): controlled stop, then torque \
+             off, then abort"
+        ),
+        "{stderr}"
+    );
+    let ended = stderr
+        .find("loop ended: torque off")
+        .unwrap_or_else(|| panic!("the loop did not end with torque off:\n{stderr}"));
+    let stopped = stderr
+        .find("thread tdcimd-gateway panicked: the loop has stopped, torque off; aborting")
+        .unwrap_or_else(|| panic!("no confirmation before the abort:\n{stderr}"));
+    assert!(panicked < ended && ended < stopped, "{stderr}");
+}
+
+#[test]
+fn a_second_daemon_on_a_taken_instance_is_refused_with_the_holders_pid() {
+    let _serial = serial();
+    let dir = TempDir::new("faults-twice");
+    let instance = instance("ftwice");
+    let config = test_config(&dir);
+    let _plant = spawn_plant(&dir, &instance, &[], "plant");
+    let csv = dir.path().join("daemon.csv");
+    let csv_text = csv.display().to_string();
+    let mut first = spawn_daemon(
+        &dir,
+        &instance,
+        &config,
+        &["--telemetry-csv", &csv_text],
+        &[],
+        "first",
+    );
+    let mut client = Client::connect(&instance, &first);
+    client.wait_armed();
+    let mut counter = LineCounter::new(&csv);
+    assert!(wait_until(Duration::from_secs(10), || counter.count() > 1));
+    let rows_before = count_lines(&csv);
+    let mut second = spawn_daemon(
+        &dir,
+        &instance,
+        &config,
+        &["--telemetry-csv", &csv_text],
+        &[],
+        "second",
+    );
+    let exit = exit_of(&mut second);
+    let stderr = second.stderr();
+    assert_eq!(exit.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "tdcimd: error: instance `{instance}` is taken by pid {} (it holds ",
+            first.pid()
+        )),
+        "{stderr}"
+    );
+    // The first one serves on, its CSV untouched (not truncated by the second).
+    assert!(first.is_running(), "{}", first.stderr());
+    let status = client.status();
+    assert!(status.state == STATE_READY || status.state == STATE_RUNNING);
+    assert!(count_lines(&csv) >= rows_before, "the second daemon truncated the CSV");
+}
+
+#[test]
+fn a_client_started_at_the_ready_line_is_served() {
+    let _serial = serial();
+    let dir = TempDir::new("faults-ready");
+    let instance = instance("fready");
+    let config = test_config(&dir);
+    let _plant = spawn_plant(&dir, &instance, &[], "plant");
+    let daemon = spawn_daemon(&dir, &instance, &config, &["--no-autostart"], &[], "daemon");
+    assert!(
+        wait_until(Duration::from_secs(30), || daemon.stderr().contains("ready: ")),
+        "no ready line:\n{}",
+        daemon.stderr()
+    );
+    let output = std::process::Command::new(bin_dir().join("tdcim-client"))
+        .args(["status", "--instance", &instance])
+        .current_dir(workspace_root())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "{:?}: {stdout}{}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(stdout.starts_with("state ready"), "{stdout}");
+    let stderr = daemon.stderr();
+    let serving = stderr.find("serving `").expect("no serving line");
+    let ready = stderr.find("ready: ").unwrap();
+    assert!(serving < ready, "{stderr}");
+}
+
+/// Runs a daemon (`lockstep` or real time, no trajectory) against a plant serving `scenario`
+/// (`plant_lockstep` or real time) and returns the daemon's exit code and stderr.
+fn mismatched(
+    test: &str,
+    scenario: &str,
+    plant_lockstep: bool,
+    lockstep: bool,
+) -> (Option<i32>, String, String) {
+    let dir = TempDir::new(&format!("faults-{test}"));
+    let instance = instance(test);
+    let config = test_config(&dir).display().to_string();
+    let mut plant_args = vec!["serve", scenario, "--instance", &instance];
+    if plant_lockstep {
+        plant_args.push("--lockstep");
+    }
+    let _plant = ChildGuard::spawn(
+        "plant",
+        &bin_dir().join("tdcim-plant-sim"),
+        &plant_args,
+        dir.path(),
+    );
+    let mut args = vec!["--config", &config, "--instance", &instance];
+    if lockstep {
+        args.push("--lockstep");
+    }
+    let mut daemon = ChildGuard::spawn("daemon", &bin_dir().join("tdcimd"), &args, dir.path());
+    let exit = exit_of(&mut daemon);
+    let stderr = daemon.stderr();
+    assert!(!stderr.contains("Init -> Ready"), "it ran:\n{stderr}");
+    (exit.code(), stderr, instance)
+}
+
+#[test]
+fn a_plant_of_another_mode_or_joint_count_is_refused() {
+    let _serial = serial();
+    let (code, stderr, instance) = mismatched("fmode1", SCENARIO, false, true);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "tdcimd: error: the plant on instance `{instance}` runs real-time, this tdcimd \
+             lockstep (started with --lockstep): start both with --lockstep or neither; the \
+             plant was started without it"
+        )),
+        "{stderr}"
+    );
+    let (code, stderr, instance) = mismatched("fmode2", SCENARIO, true, false);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "tdcimd: error: the plant on instance `{instance}` runs lockstep, this tdcimd \
+             real-time (started without --lockstep): start both with --lockstep or neither; the \
+             plant was started with it"
+        )),
+        "{stderr}"
+    );
+    let (code, stderr, instance) =
+        mismatched("fjoints", "scenarios/paper-1dof-coulomb.toml", true, true);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "tdcimd: error: the plant on instance `{instance}` has 1 joints, the configuration \
+             2 (shoulder, elbow): refusing to run against it"
+        )),
+        "{stderr}"
+    );
 }

@@ -9,12 +9,20 @@
 //! `Receiver::create`, which aborts the daemon (`panic = "abort"`). The daemon here runs in real
 //! time (no lockstep: the clients need the CPU), with the plant; its state does not matter,
 //! only that it lives and answers. No wall-clock assertion: the counts are the check.
+//!
+//! Concurrency: 30 client processes at once (uploads, status, stop) against one daemon. Every
+//! one is served or told "busy"; none gets "no tdcimd serves"; every upload that succeeds was
+//! validated on exactly its own points (the commit's points checksum), so uploads running side
+//! by side never see each other's chunks.
 
 #![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+use tdcim_shm_types::*;
 
 use tdcim_tests::*;
 
@@ -125,6 +133,192 @@ fn hundreds_of_short_lived_and_sigkilled_clients_leave_the_daemon_serving() {
     assert!(
         n_failed <= n_killed,
         "{n_failed} of {N_CLIENTS} status requests failed ({n_killed} clients SIGKILLed)"
+    );
+    let stderr = daemon.stderr();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+/// The position the daemon holds (`q_des` of its newest telemetry frame, in Ready).
+fn held_position(instance: &str) -> [f64; 2] {
+    set_log_level(LogLevel::Error);
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .unwrap();
+    let name = service_name(instance, TELEMETRY_SERVICE).unwrap();
+    let name: ServiceName = name.as_str().try_into().unwrap();
+    let mut service = None;
+    wait_until(Duration::from_secs(30), || {
+        service = node
+            .service_builder(&name)
+            .publish_subscribe::<TelemetryFrame>()
+            .open()
+            .ok();
+        service.is_some()
+    });
+    let subscriber = service
+        .expect("no telemetry service")
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let mut newest = None;
+    wait_until(Duration::from_secs(30), || {
+        while let Ok(Some(sample)) = subscriber.receive() {
+            newest = Some(*sample.payload());
+        }
+        newest.is_some_and(|frame: TelemetryFrame| frame.state == STATE_READY)
+    });
+    let frame = newest.expect("no telemetry");
+    assert_eq!(frame.state, STATE_READY, "not holding");
+    [frame.q_des_rad[0], frame.q_des_rad[1]]
+}
+
+/// Upload `idx`: a rest-to-rest move of its own size and point count from `from` and back
+/// (written in shortest round-trip form, so the client reads back these exact numbers).
+fn upload_points(idx: usize, from: [f64; 2]) -> Vec<TrajPoint> {
+    let n = 40 + idx;
+    let amplitude_rad = 0.002 * (idx + 1) as f64;
+    (0..=n)
+        .map(|k| {
+            let s = k as f64 / n as f64;
+            let bump = (std::f64::consts::PI * s).sin().powi(2);
+            let mut point = TrajPoint::zeroed();
+            point.t_s = s * 2.0;
+            point.q_rad[0] = from[0] + amplitude_rad * bump;
+            point.q_rad[1] = from[1] - amplitude_rad * bump;
+            point
+        })
+        .collect()
+}
+
+enum Role {
+    Upload { id: u32, checksum: u64, n_points: usize },
+    Status,
+    Stop,
+}
+
+#[test]
+fn thirty_concurrent_clients_are_served_and_uploads_never_disturb_each_other() {
+    let bin = bin_dir();
+    let dir = TempDir::new("gateway-concurrent");
+    let instance = instance("gateway-concurrent");
+    let text =
+        std::fs::read_to_string(workspace_root().join("daemon/config/paper-scara.toml")).unwrap();
+    let config_path = dir.path().join("tdcimd.toml");
+    std::fs::write(
+        &config_path,
+        format!("{text}\n[recorder]\ndir = \"{}\"\n", dir.path().display()),
+    )
+    .unwrap();
+    let config = config_path.display().to_string();
+    // Lockstep: the loop holds still in Ready whatever the load (no sensor deadlines).
+    let _plant = ChildGuard::spawn(
+        "plant",
+        &bin.join("tdcim-plant-sim"),
+        &["serve", SCENARIO, "--lockstep", "--instance", &instance],
+        dir.path(),
+    );
+    let mut daemon = ChildGuard::spawn(
+        "daemon",
+        &bin.join("tdcimd"),
+        &["--config", &config, "--lockstep", "--instance", &instance],
+        dir.path(),
+    );
+    let held = held_position(&instance);
+
+    let mut roles = Vec::new();
+    for idx in 0..30 {
+        roles.push(match idx % 2 {
+            0 => {
+                let points = upload_points(idx, held);
+                let mut csv = String::from("t,shoulder,elbow\n");
+                for point in &points {
+                    csv += &format!("{},{},{}\n", point.t_s, point.q_rad[0], point.q_rad[1]);
+                }
+                std::fs::write(dir.path().join(format!("upload-{idx}.csv")), csv).unwrap();
+                Role::Upload {
+                    id: 1000 + idx as u32,
+                    checksum: tdcimd::upload::points_checksum(&points, 2),
+                    n_points: points.len(),
+                }
+            }
+            1 if idx % 3 == 0 => Role::Stop,
+            _ => Role::Status,
+        });
+    }
+    let children: Vec<_> = roles
+        .iter()
+        .enumerate()
+        .map(|(idx, role)| {
+            let file = dir.path().join(format!("upload-{idx}.csv"));
+            let file = file.display().to_string();
+            let id_text;
+            let mut args = vec!["--instance", &instance, "--timeout-ms", "20000"];
+            match role {
+                Role::Upload { id, .. } => {
+                    id_text = id.to_string();
+                    args.extend(["upload", file.as_str(), "--id", id_text.as_str()]);
+                }
+                Role::Status => args.push("status"),
+                Role::Stop => args.push("stop"),
+            }
+            Command::new(bin.join("tdcim-client"))
+                .args(&args)
+                .current_dir(workspace_root())
+                .stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let mut uploaded = Vec::new();
+    let (mut n_busy, mut n_served) = (0, 0);
+    for (child, role) in children.into_iter().zip(&roles) {
+        let output = child.wait_with_output().unwrap();
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        let what = format!("exit {:?}\nstdout: {stdout}\nstderr: {stderr}", output.status.code());
+        assert!(!stderr.contains("no tdcimd serves"), "{what}");
+        assert_ne!(output.status.code(), Some(3), "unreachable: {what}");
+        if !output.status.success() {
+            // The only acceptable refusal: a limit, said as such.
+            assert!(stderr.contains("busy"), "{what}");
+            n_busy += 1;
+            continue;
+        }
+        n_served += 1;
+        if let Role::Upload { id, checksum, n_points } = role {
+            assert!(
+                stdout.contains(&format!("uploaded trajectory {id} ({n_points} points)")),
+                "{what}"
+            );
+            assert!(
+                stdout.contains(&format!("(points checksum {checksum:016x})")),
+                "trajectory {id} was validated on other points: {what}"
+            );
+            uploaded.push(*id);
+        }
+    }
+    println!(
+        "{n_served} clients served, {n_busy} told busy, {} of 15 uploads committed",
+        uploaded.len()
+    );
+    assert!(!uploaded.is_empty(), "no upload succeeded");
+    assert!(daemon.is_running(), "{}", daemon.stderr());
+    // The last commit is the committed trajectory, and it is one of them.
+    let output = Command::new(bin.join("tdcim-client"))
+        .args(["--instance", &instance, "status", "--json"])
+        .current_dir(workspace_root())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stdout}");
+    assert!(
+        uploaded
+            .iter()
+            .any(|id| stdout.contains(&format!("\"trajectory_id\":{id}"))),
+        "{stdout}"
     );
     let stderr = daemon.stderr();
     assert!(!stderr.contains("panicked"), "{stderr}");
