@@ -357,8 +357,11 @@ pub fn open_plant(
             let timeout = (config.backend.open_timeout_s > 0.0)
                 .then(|| Duration::from_secs_f64(config.backend.open_timeout_s));
             let ports = PlantPorts::open(&config.backend.instance, node_name, timeout, cancel)?;
-            let joint_names: Vec<String> =
-                config.joints.iter().map(|joint| joint.name.clone()).collect();
+            let joint_names: Vec<String> = config
+                .joints
+                .iter()
+                .map(|joint| joint.name.clone())
+                .collect();
             ports.check_plant(&config.backend.instance, lockstep, &joint_names)?;
             Ok(Plant::from(ports))
         }

@@ -101,8 +101,9 @@ const CSV_FLUSH_PERIOD: Duration = Duration::from_millis(250);
 /// motion), so a path that cannot be written is refused with the OS error. Later write
 /// failures (a full disk) are logged when they happen (rate-limited, [`FAILURE_LOG_PERIOD`]),
 /// counted in [`SharedStatus::csv_rows_lost`] and never end the gateway: the command channel
-/// keeps serving. Rows are buffered here and written whole; a failed write is cut back to the
-/// last complete row, so the file always ends at a row boundary and every row in it is whole.
+/// keeps serving. Rows are buffered here; a write that fails part-way is cut back to the last
+/// complete row it wrote, so the file always ends at a row boundary and every row in it is
+/// whole.
 pub struct CsvOutput {
     path: PathBuf,
     file: File,
@@ -177,22 +178,44 @@ impl CsvOutput {
         if self.buffer.is_empty() {
             return;
         }
-        match self.file.write_all(&self.buffer) {
+        let mut written = 0;
+        let result = loop {
+            if written == self.buffer.len() {
+                break Ok(());
+            }
+            match self.file.write(&self.buffer[written..]) {
+                Ok(0) => break Err(std::io::Error::from(std::io::ErrorKind::WriteZero)),
+                Ok(n) => written += n,
+                Err(error) if error.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(error) => break Err(error),
+            }
+        };
+        match result {
             Ok(()) => self.written_len += self.buffer.len() as u64,
             Err(error) => {
-                // A partial write left part of a row: cut it off.
+                // Keep the complete rows that made it; cut off the part of a row after them.
+                let kept = self.buffer[..written]
+                    .iter()
+                    .rposition(|byte| *byte == b'\n')
+                    .map_or(0, |idx| idx + 1);
+                let kept_rows = self.buffer[..kept]
+                    .iter()
+                    .filter(|byte| **byte == b'\n')
+                    .count() as u64;
+                self.written_len += kept as u64;
                 let cut = self
                     .file
                     .set_len(self.written_len)
                     .and_then(|()| self.file.seek(SeekFrom::Start(self.written_len)));
-                self.rows_lost += self.rows_in_buffer;
-                status
-                    .csv_rows_lost
-                    .fetch_add(self.rows_in_buffer, Ordering::Relaxed);
+                let lost = self.rows_in_buffer.saturating_sub(kept_rows);
+                self.rows_lost += lost;
+                status.csv_rows_lost.fetch_add(lost, Ordering::Relaxed);
                 let message = match cut {
                     Ok(_) => error.to_string(),
                     Err(cut_error) => {
-                        format!("{error}; cutting back to the last complete row failed: {cut_error}")
+                        format!(
+                            "{error}; cutting back to the last complete row failed: {cut_error}"
+                        )
                     }
                 };
                 if let Some(suppressed) = self.log.allow() {
@@ -311,10 +334,10 @@ pub fn run(
             let kind = RequestKind::ALL
                 .into_iter()
                 .find(|kind| kind.name() == name)
-                .ok_or_else(|| {
-                    anyhow::anyhow!("{TEST_PANIC_ENV}={name}: not a request kind")
-                })?;
-            tracing::warn!("{TEST_PANIC_ENV}={name}: the gateway panics on that request (test only)");
+                .ok_or_else(|| anyhow::anyhow!("{TEST_PANIC_ENV}={name}: not a request kind"))?;
+            tracing::warn!(
+                "{TEST_PANIC_ENV}={name}: the gateway panics on that request (test only)"
+            );
             Some(kind)
         }
         Err(_) => None,
@@ -436,7 +459,10 @@ pub fn run(
             if let Some(kind) = panic_on
                 && request.kind == kind.as_u32()
             {
-                panic!("{TEST_PANIC_ENV}: injected panic on a {} request", kind.name());
+                panic!(
+                    "{TEST_PANIC_ENV}: injected panic on a {} request",
+                    kind.name()
+                );
             }
             server_state.handle(request, client, &mut ends, &status)
         });
@@ -1046,9 +1072,12 @@ impl ServerState {
         let hold = self.last.q_des_rad;
         match state {
             STATE_READY => {
-                let slot =
-                    self.upload
-                        .commit(client, request, CommitBase::AtRest(hold), &mut ends.idle_slots)?;
+                let slot = self.upload.commit(
+                    client,
+                    request,
+                    CommitBase::AtRest(hold),
+                    &mut ends.idle_slots,
+                )?;
                 let n_points = slot.n_points;
                 if queue || splice {
                     self.hand_over(slot, Handover::Start, ends)?;

@@ -102,8 +102,10 @@ impl RecorderSettings {
         };
         std::fs::create_dir_all(dir).map_err(|error| refuse("cannot create it", error))?;
         let probe = dir.join(format!(".{}.probe", self.prefix));
-        let written = std::fs::File::create(&probe)
-            .and_then(|mut file| file.write_all(b"tdcimd probe\n").and_then(|()| file.sync_all()));
+        let written = std::fs::File::create(&probe).and_then(|mut file| {
+            file.write_all(b"tdcimd probe\n")
+                .and_then(|()| file.sync_all())
+        });
         let removed = std::fs::remove_file(&probe);
         written.map_err(|error| refuse("cannot write a file in it", error))?;
         removed.map_err(|error| refuse("cannot remove a file in it", error))
@@ -303,7 +305,10 @@ impl FlightRecorder {
         if self.pending.len() >= MAX_PENDING {
             let message = format!("{MAX_PENDING} captures are pending already");
             failed(&self.status, &mut self.log, &path, &message);
-            return Err(format!("flight recorder: {} not captured: {message}", path.display()));
+            return Err(format!(
+                "flight recorder: {} not captured: {message}",
+                path.display()
+            ));
         }
         if self.pending.iter().any(|pending| pending.path == path) {
             // A second trigger in the same cycle is the same capture.

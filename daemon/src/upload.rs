@@ -265,7 +265,12 @@ impl Upload {
     }
 
     /// `UploadBegin` from `client` (a new begin of the same trajectory id restarts it).
-    pub fn begin(&mut self, client: u128, request: &ClientRequest, n_joints: usize) -> UploadResult {
+    pub fn begin(
+        &mut self,
+        client: u128,
+        request: &ClientRequest,
+        n_joints: usize,
+    ) -> UploadResult {
         self.discard(client, request.trajectory_id);
         if request.trajectory_id == 0 {
             return Err((
@@ -299,7 +304,9 @@ impl Upload {
                 .sessions
                 .iter()
                 .enumerate()
-                .filter(|(_, session)| now.duration_since(session.last_request) >= UPLOAD_SESSION_IDLE)
+                .filter(|(_, session)| {
+                    now.duration_since(session.last_request) >= UPLOAD_SESSION_IDLE
+                })
                 .min_by_key(|(_, session)| session.last_request)
                 .map(|(idx, _)| idx);
             match idle {
@@ -334,7 +341,12 @@ impl Upload {
     }
 
     /// `UploadChunk` from `client`.
-    pub fn chunk(&mut self, client: u128, request: &ClientRequest, n_joints: usize) -> UploadResult {
+    pub fn chunk(
+        &mut self,
+        client: u128,
+        request: &ClientRequest,
+        n_joints: usize,
+    ) -> UploadResult {
         let Some(idx) = self.find(client, request.trajectory_id) else {
             return Err((
                 REJECT_UPLOAD_SEQUENCE,
@@ -483,7 +495,8 @@ impl Upload {
         slot.trajectory_id = request.trajectory_id;
         slot.n_points = request.total_points;
         slot.handover = Handover::Start;
-        self.last_checksum = points_checksum(&progress.staging, usize::from(request.header.n_joints));
+        self.last_checksum =
+            points_checksum(&progress.staging, usize::from(request.header.n_joints));
         Ok(slot)
     }
 }

@@ -905,7 +905,10 @@ fn outputs_that_cannot_be_written_are_refused_before_any_motion() {
         "{stderr}"
     );
     assert!(!stderr.contains("Init -> Ready"), "it ran:\n{stderr}");
-    assert!(!stderr.contains("running trajectory"), "it moved:\n{stderr}");
+    assert!(
+        !stderr.contains("running trajectory"),
+        "it moved:\n{stderr}"
+    );
 
     // A recorder directory that cannot be created (its parent is a file).
     let blocker = dir.path().join("a-file");
@@ -986,11 +989,12 @@ fn a_full_disk_under_the_telemetry_csv_is_logged_and_the_command_path_stays() {
     let mut client = Client::connect(&instance, &daemon);
     client.wait_armed();
     // Lockstep writes a few thousand rows a second: 64 KiB fill within a second.
-    let failure = format!(
-        "telemetry CSV {csv_text}: write failed (No space left on device (os error 28))"
-    );
+    let failure =
+        format!("telemetry CSV {csv_text}: write failed (No space left on device (os error 28))");
     assert!(
-        wait_until(Duration::from_secs(30), || daemon.stderr().contains(&failure)),
+        wait_until(Duration::from_secs(30), || daemon
+            .stderr()
+            .contains(&failure)),
         "no failure logged while it runs:\n{}",
         daemon.stderr()
     );
@@ -1014,10 +1018,15 @@ fn a_full_disk_under_the_telemetry_csv_is_logged_and_the_command_path_stays() {
     let stderr = daemon.stderr();
     assert_eq!(exit.code(), Some(1), "{stderr}");
     assert!(
-        stderr.contains(&format!("tdcimd: error: gateway: telemetry CSV {csv_text}: ")),
+        stderr.contains(&format!(
+            "tdcimd: error: gateway: telemetry CSV {csv_text}: "
+        )),
         "{stderr}"
     );
-    assert!(stderr.contains(" rows lost (first error: No space left on device"), "{stderr}");
+    assert!(
+        stderr.contains(" rows lost (first error: No space left on device"),
+        "{stderr}"
+    );
     // The file ends at a row boundary and every row is whole.
     let bytes = std::fs::read(&csv).unwrap();
     assert_eq!(bytes.last(), Some(&b'\n'), "the file ends mid-row");
@@ -1080,7 +1089,8 @@ fn a_gateway_panic_stops_the_motion_and_ends_the_daemon_loudly() {
     let stopped = stderr
         .find("thread tdcimd-gateway panicked: the loop has stopped, torque off; aborting")
         .unwrap_or_else(|| panic!("no confirmation before the abort:\n{stderr}"));
-    assert!(panicked < ended && ended < stopped, "{stderr}");
+    // (The supervisor logs the loop's end; the hook sees it on its own: either line first.)
+    assert!(panicked < ended && panicked < stopped, "{stderr}");
 }
 
 #[test]
@@ -1127,7 +1137,10 @@ fn a_second_daemon_on_a_taken_instance_is_refused_with_the_holders_pid() {
     assert!(first.is_running(), "{}", first.stderr());
     let status = client.status();
     assert!(status.state == STATE_READY || status.state == STATE_RUNNING);
-    assert!(count_lines(&csv) >= rows_before, "the second daemon truncated the CSV");
+    assert!(
+        count_lines(&csv) >= rows_before,
+        "the second daemon truncated the CSV"
+    );
 }
 
 #[test]
@@ -1139,7 +1152,9 @@ fn a_client_started_at_the_ready_line_is_served() {
     let _plant = spawn_plant(&dir, &instance, &[], "plant");
     let daemon = spawn_daemon(&dir, &instance, &config, &["--no-autostart"], &[], "daemon");
     assert!(
-        wait_until(Duration::from_secs(30), || daemon.stderr().contains("ready: ")),
+        wait_until(Duration::from_secs(30), || daemon
+            .stderr()
+            .contains("ready: ")),
         "no ready line:\n{}",
         daemon.stderr()
     );

@@ -192,7 +192,11 @@ fn upload_points(idx: usize, from: [f64; 2]) -> Vec<TrajPoint> {
 }
 
 enum Role {
-    Upload { id: u32, checksum: u64, n_points: usize },
+    Upload {
+        id: u32,
+        checksum: u64,
+        n_points: usize,
+    },
     Status,
     Stop,
 }
@@ -278,7 +282,10 @@ fn thirty_concurrent_clients_are_served_and_uploads_never_disturb_each_other() {
         let output = child.wait_with_output().unwrap();
         let stdout = String::from_utf8_lossy(&output.stdout);
         let stderr = String::from_utf8_lossy(&output.stderr);
-        let what = format!("exit {:?}\nstdout: {stdout}\nstderr: {stderr}", output.status.code());
+        let what = format!(
+            "exit {:?}\nstdout: {stdout}\nstderr: {stderr}",
+            output.status.code()
+        );
         assert!(!stderr.contains("no tdcimd serves"), "{what}");
         assert_ne!(output.status.code(), Some(3), "unreachable: {what}");
         if !output.status.success() {
@@ -288,7 +295,12 @@ fn thirty_concurrent_clients_are_served_and_uploads_never_disturb_each_other() {
             continue;
         }
         n_served += 1;
-        if let Role::Upload { id, checksum, n_points } = role {
+        if let Role::Upload {
+            id,
+            checksum,
+            n_points,
+        } = role
+        {
             assert!(
                 stdout.contains(&format!("uploaded trajectory {id} ({n_points} points)")),
                 "{what}"
