@@ -417,6 +417,8 @@ impl Upload {
         result
     }
 
+    // The slots are boxes because they move to the RT thread and back without reallocation.
+    #[allow(clippy::vec_box)]
     fn commit_session(
         &mut self,
         progress: &Session,
