@@ -312,6 +312,8 @@ pub fn status_json(status: &StatusReport) -> serde_json::Value {
         "recorder_path": status.recorder_path(),
         "joints": joint_names(status),
         "max_trajectory_points": status.max_trajectory_points,
+        "csv_rows_lost": status.csv_rows_lost,
+        "recorder_failures": status.recorder_failures,
     })
 }
 
@@ -353,5 +355,24 @@ pub fn status_text(status: &StatusReport) -> String {
         } else {
             format!(", {}", flags.join(", "))
         }
-    )
+    ) + &output_failures(status)
+}
+
+/// The daemon's output failures, said only when there are any.
+fn output_failures(status: &StatusReport) -> String {
+    let mut failures = Vec::new();
+    if status.csv_rows_lost > 0 {
+        failures.push(format!("{} telemetry CSV rows lost", status.csv_rows_lost));
+    }
+    if status.recorder_failures > 0 {
+        failures.push(format!(
+            "{} flight-recorder files not written",
+            status.recorder_failures
+        ));
+    }
+    if failures.is_empty() {
+        String::new()
+    } else {
+        format!("; OUTPUT FAILURES: {}", failures.join(", "))
+    }
 }

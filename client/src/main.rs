@@ -356,16 +356,34 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Estop => simple(&mut connect()?, RequestKind::EStop, json),
         Command::Reset => simple(&mut connect()?, RequestKind::ResetFault, json),
         Command::Dump => {
-            let response = connect()?.simple(RequestKind::Dump)?;
+            // The daemon writes the file after its post-trigger window: "written" only once
+            // `status` names it; a failure of the recorder meanwhile is an error (exit 1).
+            let mut daemon = connect()?;
+            let response = daemon.simple(RequestKind::Dump)?;
+            let path = response.status.recorder_path().to_string();
+            let failures_before = response.status.recorder_failures;
+            let deadline = Instant::now() + Duration::from_secs(60);
+            loop {
+                let status = daemon.status()?;
+                if status.recorder_path() == path {
+                    break;
+                }
+                if status.recorder_failures > failures_before {
+                    anyhow::bail!(
+                        "flight recorder: {path} was not written (the daemon's log says why; \
+                         {} recorder failures so far)",
+                        status.recorder_failures
+                    );
+                }
+                if Instant::now() >= deadline {
+                    anyhow::bail!("flight recorder: {path} was not written within 60 s");
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
             report(
                 json,
-                json!({"accepted": true, "path": response.status.recorder_path(),
-                       "message": response.message()}),
-                &format!(
-                    "flight recorder written to {} ({})",
-                    response.status.recorder_path(),
-                    response.message()
-                ),
+                json!({"accepted": true, "path": path, "message": response.message()}),
+                &format!("flight recorder written to {path}"),
             );
             Ok(())
         }

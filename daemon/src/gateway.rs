@@ -727,6 +727,8 @@ fn status_report(status: &SharedStatus, upload: &Upload) -> StatusReport {
     report.sensor_misses = status.sensor_misses.load(Ordering::Relaxed);
     report.telemetry_drops = status.telemetry_drops();
     report.flags = status.flags.load(Ordering::Relaxed);
+    report.csv_rows_lost = status.csv_rows_lost.load(Ordering::Relaxed);
+    report.recorder_failures = status.recorder_failures.load(Ordering::Relaxed);
     for (joint_idx, name) in upload.joint_names().iter().enumerate() {
         // The configuration refused names that do not fit (`JOINT_NAME_MAX_BYTES`).
         report.set_joint_name(joint_idx, name);

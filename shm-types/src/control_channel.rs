@@ -362,7 +362,8 @@ pub struct StatusReport {
     pub flags: u32,
     /// Number of valid bytes in `recorder_path`.
     pub recorder_path_len: u32,
-    /// UTF-8 path of the last flight-recorder dump (empty if none); use
+    /// UTF-8 path of the last flight-recorder file written completely (empty if none; in the
+    /// answer to a `Dump`, the file that dump is being written to); use
     /// [`Self::recorder_path`] / [`Self::set_recorder_path`].
     pub recorder_path: [u8; RECORDER_PATH_CAPACITY],
     /// The daemon's joint names in joint order (entries at and above the response header's
@@ -381,6 +382,10 @@ pub struct StatusReport {
     pub velocity_limit_rad_s: [f64; MAX_JOINTS],
     /// Per joint, the largest acceleration of an uploaded trajectory, rad/s² (`inf`: none).
     pub acceleration_limit_rad_s2: [f64; MAX_JOINTS],
+    /// Telemetry CSV rows the daemon could not write (`--telemetry-csv` on a full disk, ...).
+    pub csv_rows_lost: u64,
+    /// Flight-recorder captures the daemon could not write.
+    pub recorder_failures: u64,
 }
 
 impl StatusReport {
@@ -405,6 +410,8 @@ impl StatusReport {
             position_max_rad: [0.0; MAX_JOINTS],
             velocity_limit_rad_s: [0.0; MAX_JOINTS],
             acceleration_limit_rad_s2: [0.0; MAX_JOINTS],
+            csv_rows_lost: 0,
+            recorder_failures: 0,
         }
     }
 

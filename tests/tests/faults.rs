@@ -998,13 +998,18 @@ fn a_full_disk_under_the_telemetry_csv_is_logged_and_the_command_path_stays() {
         "no failure logged while it runs:\n{}",
         daemon.stderr()
     );
-    // The command path is intact: status, E-stop, reset.
+    // The command path is intact: status (which counts the loss), E-stop, reset.
     let status = client.status();
     assert!(
         status.state == STATE_READY || status.state == STATE_RUNNING,
         "state {}",
         state_name(status.state)
     );
+    assert!(
+        status.csv_rows_lost > 0,
+        "the loss is not counted in status"
+    );
+    assert_eq!(status.recorder_failures, 0);
     let response = client.request(RequestKind::EStop);
     assert!(response.is_accepted(), "{}", response.message());
     client.wait_state(STATE_FAULT, Some(FAULT_ESTOP), "E-stop");
@@ -1242,4 +1247,64 @@ fn a_plant_of_another_mode_or_joint_count_is_refused() {
         )),
         "{stderr}"
     );
+}
+
+#[test]
+fn a_dump_that_cannot_be_written_is_an_error_and_leaves_nothing() {
+    let _serial = serial();
+    let dir = TempDir::new("faults-fulldump");
+    // Room for the start-up probe, not for a 2 s window of rows.
+    let Some(small) = Tmpfs::mount(&dir.path().join("small"), "16k") else {
+        println!("skipped: mounting a tmpfs needs root");
+        return;
+    };
+    let instance = instance("ffulldump");
+    let recordings = small.path.join("recordings");
+    let text = std::fs::read_to_string(test_config(&dir)).unwrap().replace(
+        &dir.path().join("recordings").display().to_string(),
+        &recordings.display().to_string(),
+    );
+    let config = dir.path().join("full.toml");
+    std::fs::write(&config, text).unwrap();
+    let _plant = spawn_plant(&dir, &instance, &[], "plant");
+    let daemon = spawn_daemon(&dir, &instance, &config, &[], &[], "daemon");
+    let mut client = Client::connect(&instance, &daemon);
+    client.wait_armed();
+    // Let the window fill (lockstep: thousands of cycles a second).
+    let at = client.status().cycle;
+    assert!(wait_until(Duration::from_secs(30), || client
+        .status()
+        .cycle
+        > at + 3000));
+    let output = std::process::Command::new(bin_dir().join("tdcim-client"))
+        .args(["dump", "--instance", &instance, "--timeout-ms", "10000"])
+        .current_dir(workspace_root())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stdout}{stderr}");
+    assert!(!stdout.contains("written"), "{stdout}");
+    assert!(
+        stderr.contains(" was not written (the daemon's log says why; 1 recorder failures"),
+        "{stderr}"
+    );
+    let status = client.status();
+    assert_eq!(status.recorder_failures, 1);
+    assert_eq!(
+        status.recorder_path(),
+        "",
+        "status names a file that does not exist"
+    );
+    let left: Vec<_> = std::fs::read_dir(&recordings)
+        .unwrap()
+        .map(|entry| entry.unwrap().file_name())
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+    let log = daemon.stderr();
+    assert!(
+        log.contains("flight recorder: ") && log.contains("No space left on device"),
+        "{log}"
+    );
+    assert!(log.contains("(1 failures so far)"), "{log}");
 }
