@@ -261,7 +261,8 @@ fn thirty_concurrent_clients_are_served_and_uploads_never_disturb_each_other() {
             match role {
                 Role::Upload { id, .. } => {
                     id_text = id.to_string();
-                    args.extend(["upload", file.as_str(), "--id", id_text.as_str()]);
+                    // JSON: the commit's own message (with its points checksum) is a field.
+                    args.extend(["--json", "upload", file.as_str(), "--id", id_text.as_str()]);
                 }
                 Role::Status => args.push("status"),
                 Role::Stop => args.push("stop"),
@@ -301,8 +302,10 @@ fn thirty_concurrent_clients_are_served_and_uploads_never_disturb_each_other() {
             n_points,
         } = role
         {
+            let compact: String = stdout.chars().filter(|c| !c.is_whitespace()).collect();
             assert!(
-                stdout.contains(&format!("uploaded trajectory {id} ({n_points} points)")),
+                compact.contains(&format!("\"trajectory_id\":{id}"))
+                    && compact.contains(&format!("\"points\":{n_points}")),
                 "{what}"
             );
             assert!(
