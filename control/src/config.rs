@@ -7,6 +7,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::{JointArray, MAX_JOINTS, Nanos};
 
+/// The largest actuation delay, in periods, the controller's history can pair
+/// ([`ControllerConfig::actuation_delay_cycles`]).
+pub const MAX_ACTUATION_DELAY_CYCLES: u8 = 4;
+
 /// Which control law runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -110,6 +114,16 @@ pub struct ControllerConfig {
     /// Cut-off of the first-order low-pass applied to the whole delay estimate
     /// (`Hhat` and `eps`), in Hz; `None` disables it.
     pub tde_cutoff_hz: Option<f64>,
+    /// Whole periods between the step that computes a torque and the sample instant from
+    /// which the plant carries it, beyond the one period of a zero-order hold: 0 when the
+    /// torque acts at once (shared memory), 1 for CiA 402 drives with synchronous RPDOs (the
+    /// torque computed from SYNC k is latched at SYNC k+1). The delay estimate then pairs the
+    /// measured acceleration with the torque that produced it, `tau(t - (d + 1) L)`, and TDCIM's
+    /// `u` with the same cycle. At most [`MAX_ACTUATION_DELAY_CYCLES`].
+    pub actuation_delay_cycles: u8,
+    /// Cut-off of a first-order low-pass on the acceleration estimate only (the delay
+    /// estimate's `tau` term stays unfiltered), in Hz; `None` disables it.
+    pub accel_cutoff_hz: Option<f64>,
     /// Nominal sample period; only used to bound the measured one (see [`Self::max_dt`]).
     pub nominal_period: Nanos,
     /// A measured period above this is treated as a gap: the delay estimate is held one cycle.
@@ -131,6 +145,8 @@ impl ControllerConfig {
             tdcim_form: TdcimForm::Direct,
             accel_source: AccelSource::Velocity,
             tde_cutoff_hz: None,
+            actuation_delay_cycles: 0,
+            accel_cutoff_hz: None,
             nominal_period: Nanos(1_000_000),
             max_dt: Nanos(50_000_000),
             joints,
@@ -179,6 +195,16 @@ impl ControllerConfig {
         {
             return Err(ConfigError::Cutoff { cutoff_hz });
         }
+        if let Some(cutoff_hz) = self.accel_cutoff_hz
+            && !(cutoff_hz.is_finite() && cutoff_hz > 0.0)
+        {
+            return Err(ConfigError::AccelCutoff { cutoff_hz });
+        }
+        if self.actuation_delay_cycles > MAX_ACTUATION_DELAY_CYCLES {
+            return Err(ConfigError::ActuationDelay {
+                cycles: self.actuation_delay_cycles,
+            });
+        }
         if self.nominal_period.0 == 0 || self.max_dt < self.nominal_period {
             return Err(ConfigError::Period);
         }
@@ -217,6 +243,16 @@ pub enum ConfigError {
         /// The refused value.
         cutoff_hz: f64,
     },
+    /// The acceleration low-pass cut-off is not a positive finite number.
+    AccelCutoff {
+        /// The refused value.
+        cutoff_hz: f64,
+    },
+    /// The actuation delay exceeds [`MAX_ACTUATION_DELAY_CYCLES`].
+    ActuationDelay {
+        /// The refused value.
+        cycles: u8,
+    },
     /// The nominal period is zero or larger than the gap threshold.
     Period,
     /// A controller name other than `pd`, `tdc` or `tdcim`.
@@ -248,6 +284,18 @@ impl fmt::Display for ConfigError {
                 write!(
                     f,
                     "tde_cutoff_hz = {cutoff_hz} is invalid, expected a finite number > 0"
+                )
+            }
+            ConfigError::AccelCutoff { cutoff_hz } => {
+                write!(
+                    f,
+                    "accel_cutoff_hz = {cutoff_hz} is invalid, expected a finite number > 0"
+                )
+            }
+            ConfigError::ActuationDelay { cycles } => {
+                write!(
+                    f,
+                    "actuation_delay_cycles = {cycles} is invalid, expected 0..={MAX_ACTUATION_DELAY_CYCLES}"
                 )
             }
             ConfigError::Period => {

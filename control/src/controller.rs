@@ -11,8 +11,17 @@
 //! back is the one that torque realised, `u_eff(t-L) = (tau_applied(t-L) - Hhat(t-L)) / Mbar`.
 //! Without saturation `u_eff` equals the commanded `u`; with it, neither integrator (the
 //! torque accumulation of TDC, the `eps` accumulation of TDCIM) runs away.
+//!
+//! Actuation delay: with `actuation_delay_cycles = d` the torque computed at step `k` reaches
+//! the plant `d` periods later than a zero-order hold would (synchronous RPDOs: d = 1), so the
+//! acceleration measured at step `k` was produced by the torque of step `k - 1 - d`. `Hhat` and
+//! TDCIM's `u_eff` are then taken from that step (a fixed history of
+//! [`MAX_ACTUATION_DELAY_CYCLES`] + 1 entries per joint); with `d = 0` this is the paper's law.
 
-use crate::config::{AccelSource, ConfigError, ControllerConfig, ControllerKind, TdcimForm};
+use crate::config::{
+    AccelSource, ConfigError, ControllerConfig, ControllerKind, MAX_ACTUATION_DELAY_CYCLES,
+    TdcimForm,
+};
 use crate::filter::LowPass;
 use crate::{JointArray, MAX_JOINTS, Nanos};
 
@@ -59,7 +68,7 @@ pub struct Diagnostics {
     pub hhat_nm: JointArray,
     /// TDCIM's correction `eps(t-L)` (rad/s^2); 0 for TDC and PD.
     pub eps_rad_s2: JointArray,
-    /// The acceleration estimate `q''(t-L)` (rad/s^2).
+    /// The acceleration estimate `q''(t-L)` after the optional acceleration low-pass (rad/s^2).
     pub qdd_est_rad_s2: JointArray,
     /// The torque before the limit (Nm).
     pub tau_unsat_nm: JointArray,
@@ -113,6 +122,9 @@ pub enum StepStatus {
     NonFiniteTorque,
 }
 
+/// Entries of the per-joint torque history: the delayed step and every step after it.
+const TORQUE_HISTORY: usize = MAX_ACTUATION_DELAY_CYCLES as usize + 1;
+
 /// Per-joint memory of the controller.
 #[derive(Clone, Copy, Debug)]
 struct JointMemory {
@@ -122,31 +134,53 @@ struct JointMemory {
     dt_prev_s: f64,
     /// Past samples held (0, 1 or 2).
     n_history: u8,
-    tau_applied_prev_nm: f64,
-    hhat_prev_nm: f64,
+    /// Applied torque of the previous steps, newest first (`[0]` is the last step's).
+    tau_applied_hist_nm: [f64; TORQUE_HISTORY],
+    /// `Hhat` of the previous steps, newest first, paired with `tau_applied_hist_nm`.
+    hhat_hist_nm: [f64; TORQUE_HISTORY],
     eps_prev_rad_s2: f64,
     hhat_filter: LowPass,
     eps_filter: LowPass,
+    accel_filter: LowPass,
     q_model_rad: f64,
     qd_model_rad_s: f64,
 }
 
 impl JointMemory {
-    fn new(cutoff_hz: Option<f64>) -> JointMemory {
+    fn new(config: &ControllerConfig) -> JointMemory {
         JointMemory {
             q_prev_rad: 0.0,
             q_prev2_rad: 0.0,
             qd_prev_rad_s: 0.0,
             dt_prev_s: 0.0,
             n_history: 0,
-            tau_applied_prev_nm: 0.0,
-            hhat_prev_nm: 0.0,
+            tau_applied_hist_nm: [0.0; TORQUE_HISTORY],
+            hhat_hist_nm: [0.0; TORQUE_HISTORY],
             eps_prev_rad_s2: 0.0,
-            hhat_filter: LowPass::new(cutoff_hz),
-            eps_filter: LowPass::new(cutoff_hz),
+            hhat_filter: LowPass::new(config.tde_cutoff_hz),
+            eps_filter: LowPass::new(config.tde_cutoff_hz),
+            accel_filter: LowPass::new(config.accel_cutoff_hz),
             q_model_rad: 0.0,
             qd_model_rad_s: 0.0,
         }
+    }
+
+    /// The torque applied in the last step.
+    fn tau_applied_prev_nm(&self) -> f64 {
+        self.tau_applied_hist_nm[0]
+    }
+
+    /// The applied torque and `Hhat` of the step whose torque produced the acceleration
+    /// measured now (`delay` periods before the last one).
+    fn delayed(&self, delay: u8) -> (f64, f64) {
+        let idx = usize::from(delay).min(TORQUE_HISTORY - 1);
+        (self.tau_applied_hist_nm[idx], self.hhat_hist_nm[idx])
+    }
+
+    /// TDCIM's `u` that the delayed step's applied torque realised (anti-windup).
+    fn u_eff_delayed(&self, delay: u8, mbar: f64) -> f64 {
+        let (tau_nm, hhat_nm) = self.delayed(delay);
+        (tau_nm - hhat_nm) / mbar
     }
 
     /// Seeds the history from one measured sample with `tau_nm` applied (bumpless start).
@@ -156,11 +190,12 @@ impl JointMemory {
         self.qd_prev_rad_s = qd_rad_s;
         self.dt_prev_s = 0.0;
         self.n_history = 1;
-        self.tau_applied_prev_nm = tau_nm;
-        self.hhat_prev_nm = tau_nm;
+        self.tau_applied_hist_nm = [tau_nm; TORQUE_HISTORY];
+        self.hhat_hist_nm = [tau_nm; TORQUE_HISTORY];
         self.eps_prev_rad_s2 = 0.0;
         self.hhat_filter.reset(tau_nm);
         self.eps_filter.reset(0.0);
+        self.accel_filter.reset(0.0);
         self.q_model_rad = q_rad;
         self.qd_model_rad_s = qd_rad_s;
     }
@@ -179,7 +214,7 @@ impl Controller {
         config.validate()?;
         Ok(Controller {
             config,
-            joints: [JointMemory::new(config.tde_cutoff_hz); MAX_JOINTS],
+            joints: [JointMemory::new(&config); MAX_JOINTS],
         })
     }
 
@@ -192,8 +227,8 @@ impl Controller {
     /// `tau_applied_nm` (the torque the joints carry now), so nothing jumps.
     pub fn reset(&mut self, tau_applied_nm: &JointArray) {
         for (memory, tau_nm) in self.joints.iter_mut().zip(tau_applied_nm) {
-            *memory = JointMemory::new(self.config.tde_cutoff_hz);
-            memory.tau_applied_prev_nm = *tau_nm;
+            *memory = JointMemory::new(&self.config);
+            memory.tau_applied_hist_nm[0] = *tau_nm;
         }
     }
 
@@ -207,7 +242,7 @@ impl Controller {
     ) {
         for joint_idx in 0..MAX_JOINTS {
             let memory = &mut self.joints[joint_idx];
-            *memory = JointMemory::new(self.config.tde_cutoff_hz);
+            *memory = JointMemory::new(&self.config);
             memory.seed(
                 q_rad[joint_idx],
                 qd_rad_s[joint_idx],
@@ -226,6 +261,7 @@ impl Controller {
             });
         }
         let cutoff_changed = config.tde_cutoff_hz != self.config.tde_cutoff_hz;
+        let accel_cutoff_changed = config.accel_cutoff_hz != self.config.accel_cutoff_hz;
         let switched_to_tdcim =
             config.kind == ControllerKind::Tdcim && self.config.kind != ControllerKind::Tdcim;
         for memory in &mut self.joints {
@@ -235,6 +271,11 @@ impl Controller {
                 memory.hhat_filter.reset(hhat_nm);
                 memory.eps_filter = LowPass::new(config.tde_cutoff_hz);
                 memory.eps_filter.reset(eps_rad_s2);
+            }
+            if accel_cutoff_changed {
+                let qdd_rad_s2 = memory.accel_filter.value();
+                memory.accel_filter = LowPass::new(config.accel_cutoff_hz);
+                memory.accel_filter.reset(qdd_rad_s2);
             }
             if switched_to_tdcim {
                 // The model starts where the joint is; the direct form needs nothing more.
@@ -254,7 +295,7 @@ impl Controller {
             .zip(tau_applied_nm)
         {
             if tau_nm.is_finite() {
-                memory.tau_applied_prev_nm = *tau_nm;
+                memory.tau_applied_hist_nm[0] = *tau_nm;
             }
         }
     }
@@ -263,7 +304,7 @@ impl Controller {
     pub fn applied_torque(&self) -> JointArray {
         let mut tau_nm = [0.0; MAX_JOINTS];
         for (slot, memory) in tau_nm.iter_mut().zip(&self.joints[..self.config.n_joints]) {
-            *slot = memory.tau_applied_prev_nm;
+            *slot = memory.tau_applied_prev_nm();
         }
         tau_nm
     }
@@ -283,7 +324,7 @@ impl Controller {
         {
             for joint_idx in 0..n_joints {
                 let memory = &mut self.joints[joint_idx];
-                let tau_nm = memory.tau_applied_prev_nm;
+                let tau_nm = memory.tau_applied_prev_nm();
                 memory.seed(input.q_rad[joint_idx], input.qd_rad_s[joint_idx], tau_nm);
                 out.diag.e_rad[joint_idx] = input.q_des_rad[joint_idx] - input.q_rad[joint_idx];
             }
@@ -296,6 +337,7 @@ impl Controller {
         }
         let gap = input.dt > self.config.max_dt;
         let dt_s = input.dt.as_secs_f64();
+        let delay = self.config.actuation_delay_cycles;
 
         // Compute into the output first; commit the memory only when every torque is finite.
         for joint_idx in 0..n_joints {
@@ -307,7 +349,7 @@ impl Controller {
             let ed_rad_s = input.qd_des_rad_s[joint_idx] - qd_rad_s;
             let u_tdc = input.qdd_des_rad_s2[joint_idx] + gains.kd * ed_rad_s + gains.kp * e_rad;
 
-            let qdd_est = match self.config.accel_source {
+            let qdd_raw = match self.config.accel_source {
                 AccelSource::Position if memory.n_history >= 2 && memory.dt_prev_s > 0.0 => {
                     let v_now = (q_rad - memory.q_prev_rad) / dt_s;
                     let v_before = (memory.q_prev_rad - memory.q_prev2_rad) / memory.dt_prev_s;
@@ -315,15 +357,22 @@ impl Controller {
                 }
                 _ => (qd_rad_s - memory.qd_prev_rad_s) / dt_s,
             };
+            let qdd_est = if gap {
+                qdd_raw
+            } else {
+                let mut accel_filter = memory.accel_filter;
+                accel_filter.apply(qdd_raw, dt_s)
+            };
 
             let (hhat_nm, eps_rad_s2) = match self.config.kind {
                 ControllerKind::Pd => (0.0, 0.0),
                 ControllerKind::Tdc | ControllerKind::Tdcim => {
                     let mut hhat_filter = memory.hhat_filter;
                     let hhat_nm = if gap {
-                        memory.hhat_prev_nm
+                        memory.hhat_hist_nm[0]
                     } else {
-                        hhat_filter.apply(memory.tau_applied_prev_nm - gains.mbar * qdd_est, dt_s)
+                        let (tau_delayed_nm, _) = memory.delayed(delay);
+                        hhat_filter.apply(tau_delayed_nm - gains.mbar * qdd_est, dt_s)
                     };
                     let eps_rad_s2 = if self.config.kind == ControllerKind::Tdc {
                         0.0
@@ -371,8 +420,9 @@ impl Controller {
     fn eps_raw(&self, joint_idx: usize, qdd_est: f64) -> f64 {
         let gains = &self.config.joints[joint_idx];
         let memory = &self.joints[joint_idx];
-        // The u that the applied torque realised last cycle (anti-windup, see module docs).
-        let u_eff_prev = (memory.tau_applied_prev_nm - memory.hhat_prev_nm) / gains.mbar;
+        // The u that the applied torque realised in the cycle that produced the measured
+        // acceleration (anti-windup and actuation delay, see module docs).
+        let u_eff_prev = memory.u_eff_delayed(self.config.actuation_delay_cycles, gains.mbar);
         match self.config.tdcim_form {
             TdcimForm::Direct => u_eff_prev - qdd_est,
             TdcimForm::InternalModel => {
@@ -398,7 +448,13 @@ impl Controller {
         let gains = self.config.joints[joint_idx];
         let tdcim_form = self.config.tdcim_form;
         let kind = self.config.kind;
+        let delay = self.config.actuation_delay_cycles;
         let memory = &mut self.joints[joint_idx];
+        if !gap {
+            memory
+                .accel_filter
+                .reset(out.diag.qdd_est_rad_s2[joint_idx]);
+        }
         if kind != ControllerKind::Pd && !gap {
             // Advance the filters exactly as step() did on its copies.
             memory.hhat_filter.reset(out.diag.hhat_nm[joint_idx]);
@@ -407,7 +463,7 @@ impl Controller {
             }
         }
         if kind == ControllerKind::Tdcim && tdcim_form == TdcimForm::InternalModel {
-            let u_eff_prev = (memory.tau_applied_prev_nm - memory.hhat_prev_nm) / gains.mbar;
+            let u_eff_prev = memory.u_eff_delayed(delay, gains.mbar);
             let qdd_model = model_acceleration(&gains, memory, u_eff_prev);
             // Semi-implicit Euler over the measured period.
             memory.qd_model_rad_s += qdd_model * dt_s;
@@ -418,8 +474,12 @@ impl Controller {
         memory.qd_prev_rad_s = input.qd_rad_s[joint_idx];
         memory.dt_prev_s = dt_s;
         memory.n_history = 2;
-        memory.tau_applied_prev_nm = out.tau_nm[joint_idx];
-        memory.hhat_prev_nm = out.diag.hhat_nm[joint_idx];
+        memory
+            .tau_applied_hist_nm
+            .copy_within(..TORQUE_HISTORY - 1, 1);
+        memory.tau_applied_hist_nm[0] = out.tau_nm[joint_idx];
+        memory.hhat_hist_nm.copy_within(..TORQUE_HISTORY - 1, 1);
+        memory.hhat_hist_nm[0] = out.diag.hhat_nm[joint_idx];
         memory.eps_prev_rad_s2 = out.diag.eps_rad_s2[joint_idx];
     }
 
@@ -429,7 +489,7 @@ impl Controller {
             .iter_mut()
             .zip(&self.joints[..self.config.n_joints])
         {
-            *slot = memory.tau_applied_prev_nm;
+            *slot = memory.tau_applied_prev_nm();
         }
     }
 }

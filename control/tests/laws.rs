@@ -1,6 +1,6 @@
 //! Behaviour of the control laws on recorded and synthetic samples: the two TDCIM forms agree,
 //! a reset is bumpless, saturation feeds back the applied torque, bad input never reaches the
-//! output. Closed-loop physics (error dynamics, friction effects) is tested in plant-sim.
+//! output, a known actuation delay is paired right. Closed-loop physics (error dynamics, friction effects) is tested in plant-sim.
 
 use tdcim_control::{
     AccelSource, Controller, ControllerConfig, ControllerKind, MAX_JOINTS, Nanos, StepInput,
@@ -266,4 +266,82 @@ fn invalid_configuration_names_the_field() {
     config.n_joints = 17;
     let error = Controller::new(config).expect_err("too many joints");
     assert_eq!(error.to_string(), "joint count 17 is outside 1..=16");
+}
+
+#[test]
+fn invalid_delay_and_accel_cutoff_name_the_field() {
+    let mut config = ControllerConfig::new(ControllerKind::Tdcim, &[0.1]);
+    config.actuation_delay_cycles = 5;
+    let error = Controller::new(config).expect_err("delay above the history");
+    assert_eq!(
+        error.to_string(),
+        "actuation_delay_cycles = 5 is invalid, expected 0..=4"
+    );
+    config.actuation_delay_cycles = 1;
+    config.accel_cutoff_hz = Some(-3.0);
+    let error = Controller::new(config).expect_err("negative cut-off");
+    assert_eq!(
+        error.to_string(),
+        "accel_cutoff_hz = -3 is invalid, expected a finite number > 0"
+    );
+}
+
+/// Max |e| over 3 s of a sine on a pure inertia (0.1 kg m^2) whose torque arrives
+/// `plant_delay` periods after the zero-order hold (synchronous RPDOs: 1), under TDCIM with
+/// `Mbar` = 0.03 told `actuation_delay_cycles`.
+fn tdcim_on_delayed_inertia(
+    plant_delay: usize,
+    actuation_delay_cycles: u8,
+    form: TdcimForm,
+) -> f64 {
+    let mut config = ControllerConfig::new(ControllerKind::Tdcim, &[0.03]);
+    config.tdcim_form = form;
+    config.actuation_delay_cycles = actuation_delay_cycles;
+    let mut controller = Controller::new(config).expect("valid config");
+    let (mut q_rad, mut qd_rad_s) = (0.0f64, 0.0f64);
+    let mut pending_nm = vec![0.0; plant_delay];
+    let mut output = StepOutput::ZERO;
+    let mut max_error_rad: f64 = 0.0;
+    for step_idx in 0..3000 {
+        let t_s = step_idx as f64 * 1e-3;
+        let mut input = StepInput::ZERO;
+        input.now = Nanos(step_idx as u64 * PERIOD.0);
+        input.dt = PERIOD;
+        input.q_rad[0] = q_rad;
+        input.qd_rad_s[0] = qd_rad_s;
+        input.q_des_rad[0] = 0.2 * (2.0 * t_s).sin();
+        input.qd_des_rad_s[0] = 0.4 * (2.0 * t_s).cos();
+        input.qdd_des_rad_s2[0] = -0.8 * (2.0 * t_s).sin();
+        controller.step(&input, &mut output);
+        if step_idx > 0 {
+            max_error_rad = max_error_rad.max(output.diag.e_rad[0].abs());
+        }
+        pending_nm.push(output.tau_nm[0]);
+        let tau_nm = pending_nm.remove(0);
+        qd_rad_s += tau_nm / 0.1 * 1e-3;
+        q_rad += qd_rad_s * 1e-3;
+    }
+    max_error_rad
+}
+
+#[test]
+fn tdcim_pairs_the_estimate_with_the_delayed_torque() {
+    let no_delay = tdcim_on_delayed_inertia(0, 0, TdcimForm::Direct);
+    // One period of actuation delay the controller does not know of: TDCIM diverges.
+    let unknown = tdcim_on_delayed_inertia(1, 0, TdcimForm::Direct);
+    assert!(
+        unknown > 1.0 || unknown.is_nan(),
+        "unknown delay: {unknown}"
+    );
+    // Told of it, it tracks as well as without the delay (within 2x), in both forms.
+    for form in [TdcimForm::Direct, TdcimForm::InternalModel] {
+        let known = tdcim_on_delayed_inertia(1, 1, form);
+        assert!(
+            known < 2.0 * no_delay + 1e-9,
+            "{form:?}: known delay {known} against {no_delay} without delay"
+        );
+    }
+    // Two periods, told.
+    let two = tdcim_on_delayed_inertia(2, 2, TdcimForm::Direct);
+    assert!(two < 3.0 * no_delay + 1e-9, "two periods: {two}");
 }

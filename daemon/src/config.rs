@@ -124,6 +124,13 @@ pub struct ControllerSection {
     /// Low-pass on the delay estimate, Hz; omit for none.
     #[serde(default)]
     pub tde_cutoff_hz: Option<f64>,
+    /// Low-pass on the acceleration estimate only, Hz; omit for none.
+    #[serde(default)]
+    pub accel_cutoff_hz: Option<f64>,
+    /// Periods of actuation delay beyond the zero-order hold that the delay estimate pairs
+    /// (`docs/can.md`); omit for the backend's: 1 on CAN (synchronous RPDOs), 0 on iceoryx2.
+    #[serde(default)]
+    pub actuation_delay_cycles: Option<u8>,
 }
 
 fn default_kind() -> ControllerKind {
@@ -137,6 +144,8 @@ impl Default for ControllerSection {
             accel_source: AccelSource::default(),
             tdcim_form: TdcimForm::default(),
             tde_cutoff_hz: None,
+            accel_cutoff_hz: None,
+            actuation_delay_cycles: None,
         }
     }
 }
@@ -669,6 +678,16 @@ impl DaemonConfig {
         Nanos(1_000_000_000 / u64::from(self.cycle.rate_hz.max(1)))
     }
 
+    /// The actuation delay the controller pairs: `controller.actuation_delay_cycles`, else the
+    /// backend's (synchronous RPDOs act one SYNC after the command: 1 on CAN; 0 on iceoryx2).
+    pub fn actuation_delay_cycles(&self) -> u8 {
+        match (self.controller.actuation_delay_cycles, self.backend.kind) {
+            (Some(cycles), _) => cycles,
+            (None, BackendKind::Can) => 1,
+            (None, BackendKind::Iceoryx2) => 0,
+        }
+    }
+
     /// The controller configuration this file describes (gap threshold: 50 periods).
     pub fn controller_config(&self) -> ControllerConfig {
         let mbar: Vec<f64> = self.joints.iter().map(|joint| joint.mbar).collect();
@@ -676,6 +695,8 @@ impl DaemonConfig {
         config.accel_source = self.controller.accel_source;
         config.tdcim_form = self.controller.tdcim_form;
         config.tde_cutoff_hz = self.controller.tde_cutoff_hz;
+        config.accel_cutoff_hz = self.controller.accel_cutoff_hz;
+        config.actuation_delay_cycles = self.actuation_delay_cycles();
         config.nominal_period = self.period();
         config.max_dt = Nanos(self.period().0.saturating_mul(50));
         for (slot, joint) in config.joints.iter_mut().zip(&self.joints) {

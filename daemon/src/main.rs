@@ -456,6 +456,9 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
             );
         }
         controller_config = scenario.controller_config(config.controller.kind);
+        if scenario.actuation_delay_cycles().is_none() {
+            controller_config.actuation_delay_cycles = config.actuation_delay_cycles();
+        }
         controller_config
             .validate()
             .map_err(|error| anyhow::anyhow!("{}: controller: {error}", path.display()))?;

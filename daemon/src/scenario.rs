@@ -34,6 +34,10 @@ struct ControllerPart {
     tdcim_form: TdcimForm,
     #[serde(default)]
     tde_cutoff_hz: Option<f64>,
+    #[serde(default)]
+    accel_cutoff_hz: Option<f64>,
+    #[serde(default)]
+    actuation_delay_cycles: Option<u8>,
     mbar: MbarPart,
 }
 
@@ -117,6 +121,12 @@ impl ScenarioTrajectory {
         })
     }
 
+    /// The scenario's `controller.actuation_delay_cycles`, if it sets one (the daemon keeps
+    /// its backend's otherwise).
+    pub fn actuation_delay_cycles(&self) -> Option<u8> {
+        self.controller.actuation_delay_cycles
+    }
+
     /// The scenario's controller for `kind`, built exactly as plant-sim's offline run builds it
     /// (same `Mbar` choice, gains, limits, acceleration source, cut-off, gap threshold 50 L).
     pub fn controller_config(&self, kind: ControllerKind) -> ControllerConfig {
@@ -131,6 +141,8 @@ impl ScenarioTrajectory {
         config.tdcim_form = part.tdcim_form;
         config.accel_source = part.accel_source;
         config.tde_cutoff_hz = part.tde_cutoff_hz;
+        config.accel_cutoff_hz = part.accel_cutoff_hz;
+        config.actuation_delay_cycles = part.actuation_delay_cycles.unwrap_or(0);
         config.nominal_period = self.period;
         config.max_dt = Nanos(self.period.0.saturating_mul(50));
         for joint_idx in 0..self.joint_names.len() {

@@ -98,6 +98,10 @@ struct ControllerSection {
     tdcim_form: TdcimForm,
     #[serde(default)]
     tde_cutoff_hz: Option<f64>,
+    #[serde(default)]
+    accel_cutoff_hz: Option<f64>,
+    #[serde(default)]
+    actuation_delay_cycles: u8,
     mbar: MbarSection,
 }
 
@@ -145,6 +149,8 @@ pub struct Scenario {
     accel_source: AccelSource,
     tdcim_form: TdcimForm,
     tde_cutoff_hz: Option<f64>,
+    accel_cutoff_hz: Option<f64>,
+    actuation_delay_cycles: u8,
     mbar_tdc: Vec<f64>,
     mbar_tdcim: Vec<f64>,
     mbar_pd: Vec<f64>,
@@ -271,6 +277,8 @@ impl Scenario {
             accel_source: file.controller.accel_source,
             tdcim_form: file.controller.tdcim_form,
             tde_cutoff_hz: file.controller.tde_cutoff_hz,
+            accel_cutoff_hz: file.controller.accel_cutoff_hz,
+            actuation_delay_cycles: file.controller.actuation_delay_cycles,
             mbar_tdc: file.controller.mbar.tdc,
             mbar_tdcim: file.controller.mbar.tdcim,
             mbar_pd: file.controller.mbar.pd,
@@ -320,6 +328,8 @@ impl Scenario {
         config.tdcim_form = self.tdcim_form;
         config.accel_source = self.accel_source;
         config.tde_cutoff_hz = self.tde_cutoff_hz;
+        config.accel_cutoff_hz = self.accel_cutoff_hz;
+        config.actuation_delay_cycles = self.actuation_delay_cycles;
         config.nominal_period = self.period;
         config.max_dt = Nanos(self.period.0.saturating_mul(50));
         for joint_idx in 0..self.n_joints() {
