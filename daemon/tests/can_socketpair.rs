@@ -450,7 +450,11 @@ struct CircleRun {
 /// 1.5 s of the SCARA circle through the RT loop over CAN, lockstep on the SYNC clock
 /// (deterministic on a loaded machine): the drives run in their own thread on the other end
 /// of the pair.
-fn circle_over_can(kind: tdcim_control::ControllerKind, rate_hz: u64) -> CircleRun {
+fn circle_over_can(
+    kind: tdcim_control::ControllerKind,
+    rate_hz: u64,
+    tweak: &dyn Fn(&mut tdcim_control::ControllerConfig),
+) -> CircleRun {
     let loop_period_ns: u64 = 1_000_000_000 / rate_hz;
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-scara-circle.toml");
     let scenario = ScenarioTrajectory::load(&path).unwrap();
@@ -491,6 +495,7 @@ fn circle_over_can(kind: tdcim_control::ControllerKind, rate_hz: u64) -> CircleR
     let mut controller = scenario.controller_config(kind);
     controller.nominal_period = tdcim_control::Nanos(loop_period_ns);
     controller.max_dt = tdcim_control::Nanos(loop_period_ns * 50);
+    tweak(&mut controller);
     let (rt_ends, mut gateway_ends, _events, active) = ring::build(4096);
     let status = Arc::new(SharedStatus::new());
     let initial = Box::new(ReferenceSlot {
@@ -553,7 +558,10 @@ fn circle_over_can(kind: tdcim_control::ControllerKind, rate_hz: u64) -> CircleR
     );
     assert_eq!(state, State::Running, "fault: {fault:?}");
     assert!(fault.is_none(), "{fault:?}");
-    assert!(n_records as u64 > n_cycles * 4 / 5, "{n_records} running cycles");
+    assert!(
+        n_records as u64 > n_cycles * 4 / 5,
+        "{n_records} running cycles"
+    );
     for drive in &drives.drives {
         assert_eq!(drive.drive_state(), DriveState::SwitchOnDisabled);
         assert_eq!(drive.nmt_state(), EmulatorNmt::PreOperational);
@@ -563,7 +571,7 @@ fn circle_over_can(kind: tdcim_control::ControllerKind, rate_hz: u64) -> CircleR
 
 #[test]
 fn the_rt_loop_tracks_the_scara_circle_over_can() {
-    let run = circle_over_can(tdcim_control::ControllerKind::Tdc, 250);
+    let run = circle_over_can(tdcim_control::ControllerKind::Tdc, 250, &|_| {});
     // The circle's joint motion is ~0.05 rad; the encoder count is 1.5e-4 rad.
     for error_rad in run.max_error_rad {
         assert!(error_rad < 1e-2, "max tracking error {error_rad} rad");
@@ -573,9 +581,17 @@ fn the_rt_loop_tracks_the_scara_circle_over_can() {
 #[test]
 #[ignore = "reproduction of issue 13"]
 fn repro_circle_kinds_and_rates() {
-    for kind in [tdcim_control::ControllerKind::Tdc, tdcim_control::ControllerKind::Tdcim] {
+    for kind in [
+        tdcim_control::ControllerKind::Tdc,
+        tdcim_control::ControllerKind::Tdcim,
+    ] {
         for rate_hz in [250, 1000] {
-            circle_over_can(kind, rate_hz);
+            for delay in [0, 1] {
+                println!("actuation_delay_cycles {delay}");
+                circle_over_can(kind, rate_hz, &|config| {
+                    config.actuation_delay_cycles = delay
+                });
+            }
         }
     }
 }
