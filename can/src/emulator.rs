@@ -1,7 +1,10 @@
-//! An emulated CiA 402 drive for the plant simulator: NMT, an SDO server for the objects
-//! tdcim uses, PDO communication and mapping parameters, the CiA 402 state machine,
-//! SYNC-driven TPDOs, EMCY, heartbeat, and a drive-side watchdog. Frame in, frames out:
-//! the caller shuttles frames and passes time in; the emulator does no I/O.
+//! An emulated CiA 402 drive for the plant simulator: NMT, an SDO server (expedited and
+//! segmented; block transfer answered with abort `0x05040001`) for the mandatory CiA 301 /
+//! CiA 402 objects and those tdcim uses, PDO communication records with the standard
+//! sub-indices and mapping parameters, the CiA 402 state machine, SYNC-driven and
+//! event-timer TPDOs (no RTR: every TPDO COB-ID has bit 30 set), EMCY with a matching
+//! `0x1001`, heartbeat, and a drive-side watchdog. Frame in, frames out: the caller
+//! shuttles frames and passes time in; the emulator does no I/O.
 
 use core::fmt;
 
@@ -11,11 +14,13 @@ use crate::frame::{CanFrame, Cob, FrameSink, NodeId, SinkFull};
 use crate::nmt::{NmtCommand, NmtState, decode_nmt, encode_heartbeat};
 use crate::od;
 use crate::pdo::{
-    MAX_MAPPED_ENTRIES, PDO_COB_ID_INVALID, PdoDirection, PdoMapEntry, default_pdo_cob_id,
+    MAX_MAPPED_ENTRIES, PDO_COB_ID_INVALID, PDO_COB_ID_NO_RTR, PdoDirection, PdoMapEntry,
+    default_pdo_cob_id,
 };
 use crate::scaling::{AxisScaling, ScalingError};
 use crate::sdo::{
-    ObjectAddress, SdoAbortCode, SdoRequest, SdoResponse, SdoValue, decode_request, encode_response,
+    ObjectAddress, SdoAbortCode, SdoRequest, SdoResponse, SdoValue, SegmentData, decode_request,
+    encode_response,
 };
 use crate::sync::decode_sync;
 
@@ -23,6 +28,23 @@ use crate::sync::decode_sync;
 pub const EMCY_PDO_LENGTH: u16 = 0x8210;
 /// Device type the emulator reports in `0x1000`: CiA 402, servo drive.
 pub const EMULATOR_DEVICE_TYPE: u32 = 0x0002_0000 | od::DEVICE_PROFILE_402;
+
+/// Vendor id the emulator reports in `0x1018:01` by default. Not a CiA-assigned id (those
+/// are small sequential numbers): an emulated device must not claim a real vendor's.
+pub const EMULATOR_VENDOR_ID: u32 = 0x7DC1_0000;
+/// Product code in `0x1018:02` by default.
+pub const EMULATOR_PRODUCT_CODE: u32 = 0x0000_0402;
+/// Revision number in `0x1018:03` by default (major 1, minor 0).
+pub const EMULATOR_REVISION: u32 = 0x0001_0000;
+/// Manufacturer device name `0x1008` (longer than 4 bytes: read by segmented upload).
+pub const EMULATOR_DEVICE_NAME: &str = "tdcim emulated CiA 402 drive";
+/// Manufacturer software version `0x100A`.
+pub const EMULATOR_SOFTWARE_VERSION: &str = concat!("tdcim-can ", env!("CARGO_PKG_VERSION"));
+/// `0x6502` supported drive modes: cyclic synchronous torque (bit 9) only.
+pub const EMULATOR_SUPPORTED_DRIVE_MODES: u32 = 1 << 9;
+/// Default quick stop option code `0x605A`: quick stop ramp, stay in Quick stop active
+/// (the emulator's torque ramp is a step to 0).
+pub const EMULATOR_DEFAULT_QUICK_STOP_OPTION: i16 = 6;
 
 const N_PDOS: usize = 4;
 const NS_PER_MS: u64 = 1_000_000;
@@ -37,6 +59,51 @@ pub struct DriveEmulatorConfig {
     /// Drive-side watchdog: with no SYNC or no RPDO for this long while Operation
     /// enabled, the drive quick-stops and removes torque. 0 disables it.
     pub watchdog_timeout_ns: u64,
+}
+
+/// The identity object `0x1018` of an emulated drive.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct EmulatorIdentity {
+    /// `0x1018:01` vendor id.
+    pub vendor_id: u32,
+    /// `0x1018:02` product code.
+    pub product_code: u32,
+    /// `0x1018:03` revision number.
+    pub revision: u32,
+    /// `0x1018:04` serial number.
+    pub serial: u32,
+}
+
+impl EmulatorIdentity {
+    /// The default identity of the drive at `node`: the emulator's vendor, product and
+    /// revision, the node id as serial number.
+    pub fn default_for(node: NodeId) -> Self {
+        Self {
+            vendor_id: EMULATOR_VENDOR_ID,
+            product_code: EMULATOR_PRODUCT_CODE,
+            revision: EMULATOR_REVISION,
+            serial: u32::from(node.get()),
+        }
+    }
+}
+
+/// A segmented SDO transfer in progress on the emulator's server.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum SdoTransfer {
+    Idle,
+    Upload {
+        address: ObjectAddress,
+        data: &'static [u8],
+        offset: usize,
+        toggle: bool,
+    },
+    Download {
+        address: ObjectAddress,
+        size_bytes: Option<u32>,
+        buffer: [u8; 4],
+        len: usize,
+        toggle: bool,
+    },
 }
 
 /// NMT state of the emulated node, including "not powered".
@@ -56,9 +123,20 @@ pub enum EmulatorNmt {
 struct PdoSlot {
     cob_id: u32,
     transmission_type: u8,
+    /// Sub 3 (TPDO): minimum time between two transmissions, 100 µs units.
+    inhibit_time_100us: u16,
+    /// Sub 5: TPDO event timer / RPDO deadline, ms (0 = off).
+    event_timer_ms: u16,
+    /// Sub 6 (TPDO): SYNC start value. The emulator's SYNC carries no counter (`0x1019`
+    /// is 0), and CiA 301 then ignores it; stored and read back.
+    sync_start: u8,
     mapping: [u32; MAX_MAPPED_ENTRIES],
     n_mapped: u8,
     n_syncs_since_sent: u8,
+    /// TPDO: last transmission; RPDO: last reception (for the event timer).
+    last_ns: u64,
+    /// RPDO: the deadline was missed and EMCY `0x8250` sent; cleared by the next RPDO.
+    deadline_missed: bool,
 }
 
 impl PdoSlot {
@@ -68,9 +146,14 @@ impl PdoSlot {
         Self {
             cob_id,
             transmission_type,
+            inhibit_time_100us: 0,
+            event_timer_ms: 0,
+            sync_start: 0,
             mapping: words,
             n_mapped: mapping.len() as u8,
             n_syncs_since_sent: 0,
+            last_ns: 0,
+            deadline_missed: false,
         }
     }
 
@@ -128,8 +211,14 @@ pub struct DriveEmulator {
     heartbeat_time_ms: u16,
     comm_cycle_period_us: u32,
     abort_connection_option: i16,
+    quick_stop_option: i16,
     error_code: u16,
     error_register: u8,
+    identity: EmulatorIdentity,
+    sdo_transfer: SdoTransfer,
+    heartbeat_on_state_change: bool,
+    first_tpdo_delay_syncs: u32,
+    syncs_since_start: u32,
     rpdos: [PdoSlot; N_PDOS],
     tpdos: [PdoSlot; N_PDOS],
     pending_rpdos: [Option<CanFrame>; N_PDOS],
@@ -157,8 +246,14 @@ impl DriveEmulator {
             heartbeat_time_ms: 0,
             comm_cycle_period_us: 0,
             abort_connection_option: 1,
+            quick_stop_option: EMULATOR_DEFAULT_QUICK_STOP_OPTION,
             error_code: 0,
             error_register: 0,
+            identity: EmulatorIdentity::default_for(config.node),
+            sdo_transfer: SdoTransfer::Idle,
+            heartbeat_on_state_change: false,
+            first_tpdo_delay_syncs: 0,
+            syncs_since_start: 0,
             rpdos: [PdoSlot::new(PDO_COB_ID_INVALID, 255, &[]); N_PDOS],
             tpdos: [PdoSlot::new(PDO_COB_ID_INVALID, 255, &[]); N_PDOS],
             pending_rpdos: [None; N_PDOS],
@@ -215,6 +310,23 @@ impl DriveEmulator {
     pub fn syncs_processed(&self) -> u64 {
         self.n_syncs
     }
+    /// The identity object `0x1018`.
+    pub fn identity(&self) -> EmulatorIdentity {
+        self.identity
+    }
+    /// Replaces the identity object `0x1018` (a different product, revision or serial).
+    pub fn set_identity(&mut self, identity: EmulatorIdentity) {
+        self.identity = identity;
+    }
+    /// Start-up behaviour of a standard drive tdcim did not write: with
+    /// `heartbeat_on_state_change` the drive sends a heartbeat as soon as its NMT state
+    /// changes (as CANopenNode devices do), not only when the producer time elapses; with
+    /// `first_tpdo_delay_syncs = n` it sends no TPDO for the first `n` SYNCs after NMT
+    /// start (CiA 301 promises no PDO at a given time after start).
+    pub fn set_start_behaviour(&mut self, heartbeat_on_state_change: bool, first_tpdo_delay_syncs: u32) {
+        self.heartbeat_on_state_change = heartbeat_on_state_change;
+        self.first_tpdo_delay_syncs = first_tpdo_delay_syncs;
+    }
 
     /// Joint torque the drive applies: the target torque in Operation enabled, else 0.
     pub fn applied_torque_nm(&self) -> f64 {
@@ -264,6 +376,7 @@ impl DriveEmulator {
         self.mode_of_operation = 0;
         self.target_torque_permille = 0;
         self.abort_connection_option = 1;
+        self.quick_stop_option = EMULATOR_DEFAULT_QUICK_STOP_OPTION;
         self.error_code = 0;
         self.error_register = 0;
         self.scaling = self.config.scaling;
@@ -289,9 +402,12 @@ impl DriveEmulator {
                 (&[], &[])
             };
             self.rpdos[pdo_idx] = PdoSlot::new(rpdo_cob | rpdo_valid, 255, rpdo_map);
-            self.tpdos[pdo_idx] = PdoSlot::new(tpdo_cob | tpdo_valid, 255, tpdo_map);
+            // No RTR: the emulator does not answer remote frames, so it says so (bit 30).
+            self.tpdos[pdo_idx] =
+                PdoSlot::new(tpdo_cob | tpdo_valid | PDO_COB_ID_NO_RTR, 255, tpdo_map);
         }
         self.pending_rpdos = [None; N_PDOS];
+        self.sdo_transfer = SdoTransfer::Idle;
         self.heartbeat_time_ms = 0;
         self.comm_cycle_period_us = 0;
     }
@@ -321,12 +437,16 @@ impl DriveEmulator {
         ) {
             return Ok(());
         }
+        if error_code != EMCY_NO_ERROR {
+            // 0x1001 holds what the EMCY says: the bits already set plus the code's family.
+            self.error_register |= Emcy::register_for_code(error_code);
+        }
         let emcy = Emcy {
             error_code,
             error_register: if error_code == EMCY_NO_ERROR {
                 0
             } else {
-                self.error_register | Emcy::register_for_code(error_code)
+                self.error_register
             },
             manufacturer: [0; 5],
         };
@@ -340,6 +460,13 @@ impl DriveEmulator {
         }
         if self.drive_state == DriveState::FaultReactionActive {
             self.drive_state = DriveState::Fault;
+        }
+        if self.drive_state == DriveState::QuickStopActive && self.quick_stop_option <= 4 {
+            // Options 0..=4 end the quick stop in Switch on disabled (torque is already 0).
+            self.drive_state = DriveState::SwitchOnDisabled;
+        }
+        if self.nmt == EmulatorNmt::Operational {
+            self.run_pdo_timers(now_ns, out)?;
         }
         let timeout_ns = self.config.watchdog_timeout_ns;
         if timeout_ns > 0
@@ -375,6 +502,41 @@ impl DriveEmulator {
             out.push_frame(encode_heartbeat(self.config.node, self.heartbeat_state()))?;
         }
         Ok(())
+    }
+
+    /// TPDO event timers (transmission types 254/255) with their inhibit time, and RPDO
+    /// deadline monitoring (EMCY `0x8250` once per missed deadline).
+    fn run_pdo_timers(&mut self, now_ns: u64, out: &mut impl FrameSink) -> Result<(), SinkFull> {
+        for pdo_idx in 0..N_PDOS {
+            let slot = self.tpdos[pdo_idx];
+            if !slot.is_valid() || slot.event_timer_ms == 0 || slot.transmission_type < 254 {
+                continue;
+            }
+            let period_ns = u64::from(slot.event_timer_ms) * NS_PER_MS;
+            let inhibit_ns = u64::from(slot.inhibit_time_100us) * 100_000;
+            let elapsed_ns = now_ns.saturating_sub(slot.last_ns);
+            if elapsed_ns >= period_ns && elapsed_ns >= inhibit_ns && self.tpdo_allowed() {
+                self.tpdos[pdo_idx].last_ns = now_ns;
+                out.push_frame(self.build_tpdo(&slot))?;
+            }
+        }
+        for pdo_idx in 0..N_PDOS {
+            let slot = self.rpdos[pdo_idx];
+            if !slot.is_valid() || slot.event_timer_ms == 0 || slot.deadline_missed {
+                continue;
+            }
+            if now_ns.saturating_sub(slot.last_ns) > u64::from(slot.event_timer_ms) * NS_PER_MS {
+                self.rpdos[pdo_idx].deadline_missed = true;
+                self.send_emcy(EMCY_RPDO_TIMEOUT, out)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// False during the configured silence after NMT start
+    /// ([`DriveEmulator::set_start_behaviour`]).
+    fn tpdo_allowed(&self) -> bool {
+        self.syncs_since_start >= self.first_tpdo_delay_syncs
     }
 
     fn heartbeat_state(&self) -> NmtState {
@@ -457,12 +619,18 @@ impl DriveEmulator {
             return Ok(());
         }
         let was_operational = self.nmt == EmulatorNmt::Operational;
+        let previous_nmt = self.nmt;
         match command {
             NmtCommand::Start => {
                 if !was_operational {
                     // Arm the watchdog from the moment PDO exchange becomes possible.
                     self.last_sync_ns = now_ns;
                     self.last_rpdo_ns = now_ns;
+                    self.syncs_since_start = 0;
+                    for slot in self.rpdos.iter_mut().chain(self.tpdos.iter_mut()) {
+                        slot.last_ns = now_ns;
+                        slot.deadline_missed = false;
+                    }
                 }
                 self.nmt = EmulatorNmt::Operational;
             }
@@ -480,6 +648,11 @@ impl DriveEmulator {
             }
         }
         self.leave_operational_safely(was_operational && self.nmt != EmulatorNmt::Operational);
+        if self.heartbeat_on_state_change && self.heartbeat_time_ms > 0 && self.nmt != previous_nmt
+        {
+            self.schedule_heartbeat(now_ns);
+            out.push_frame(encode_heartbeat(self.config.node, self.heartbeat_state()))?;
+        }
         Ok(())
     }
 
@@ -506,6 +679,8 @@ impl DriveEmulator {
         }
         self.n_syncs += 1;
         self.last_sync_ns = now_ns;
+        let tpdo_allowed = self.tpdo_allowed();
+        self.syncs_since_start = self.syncs_since_start.saturating_add(1);
         // Synchronous RPDOs received since the previous SYNC take effect now.
         for pdo_idx in 0..N_PDOS {
             if let Some(pending) = self.pending_rpdos[pdo_idx].take() {
@@ -518,8 +693,12 @@ impl DriveEmulator {
                 continue;
             }
             let n_syncs = slot.n_syncs_since_sent.saturating_add(1);
+            if !tpdo_allowed {
+                continue;
+            }
             if n_syncs >= slot.transmission_type {
                 self.tpdos[pdo_idx].n_syncs_since_sent = 0;
+                self.tpdos[pdo_idx].last_ns = now_ns;
                 out.push_frame(self.build_tpdo(&slot))?;
             } else {
                 self.tpdos[pdo_idx].n_syncs_since_sent = n_syncs;
@@ -557,6 +736,8 @@ impl DriveEmulator {
             return self.send_emcy(EMCY_PDO_LENGTH, out);
         }
         self.last_rpdo_ns = now_ns;
+        self.rpdos[pdo_idx].last_ns = now_ns;
+        self.rpdos[pdo_idx].deadline_missed = false;
         if slot.transmission_type <= 240 {
             self.pending_rpdos[pdo_idx] = Some(*frame);
         } else {
@@ -595,24 +776,177 @@ impl DriveEmulator {
             self.n_ignored_frames += 1;
             return Ok(());
         };
-        let response = match request {
+        let response = self.serve_sdo(request, now_ns);
+        match response {
+            Some(response) => out.push_frame(encode_response(self.config.node, &response)),
+            None => Ok(()),
+        }
+    }
+
+    /// One SDO request → the server's answer (`None` for a client abort). A new initiate
+    /// replaces a segmented transfer in progress; a segment without a transfer, or with the
+    /// wrong toggle bit, aborts.
+    fn serve_sdo(&mut self, request: SdoRequest, now_ns: u64) -> Option<SdoResponse> {
+        let abort = |address, code| Some(SdoResponse::Abort { address, code });
+        match request {
             SdoRequest::Download { address, value } => {
-                match self.write_object(address, value, now_ns) {
+                self.sdo_transfer = SdoTransfer::Idle;
+                Some(match self.write_object(address, value, now_ns) {
                     Ok(()) => SdoResponse::DownloadAck { address },
                     Err(code) => SdoResponse::Abort { address, code },
+                })
+            }
+            SdoRequest::Upload { address } => {
+                self.sdo_transfer = SdoTransfer::Idle;
+                if let Some(text) = string_object(address) {
+                    return Some(self.start_string_upload(address, text));
+                }
+                Some(match self.read_object(address) {
+                    Ok(value) => SdoResponse::Upload { address, value },
+                    Err(code) => SdoResponse::Abort { address, code },
+                })
+            }
+            SdoRequest::DownloadSegmented {
+                address,
+                size_bytes,
+            } => {
+                self.sdo_transfer = SdoTransfer::Idle;
+                if string_object(address).is_some() {
+                    return abort(address, SdoAbortCode::ReadOnly);
+                }
+                let size = match self.read_object(address) {
+                    Ok(value) => u32::from(value.size_bytes()),
+                    Err(code) => return abort(address, code),
+                };
+                match size_bytes {
+                    Some(n) if n > size => abort(address, SdoAbortCode::LengthTooHigh),
+                    Some(n) if n < size => abort(address, SdoAbortCode::LengthTooLow),
+                    _ => {
+                        self.sdo_transfer = SdoTransfer::Download {
+                            address,
+                            size_bytes,
+                            buffer: [0; 4],
+                            len: 0,
+                            toggle: false,
+                        };
+                        Some(SdoResponse::DownloadAck { address })
+                    }
                 }
             }
-            SdoRequest::Upload { address } => match self.read_object(address) {
-                Ok(value) => SdoResponse::Upload { address, value },
-                Err(code) => SdoResponse::Abort { address, code },
-            },
-            SdoRequest::Unsupported { address, .. } => SdoResponse::Abort {
-                address,
-                code: SdoAbortCode::InvalidCommandSpecifier,
-            },
-            SdoRequest::Abort { .. } => return Ok(()),
+            SdoRequest::DownloadSegment { toggle, data, last } => {
+                let SdoTransfer::Download {
+                    address,
+                    size_bytes,
+                    mut buffer,
+                    len,
+                    toggle: expected_toggle,
+                } = self.sdo_transfer
+                else {
+                    return self.abort_transfer(SdoAbortCode::InvalidCommandSpecifier);
+                };
+                if toggle != expected_toggle {
+                    return self.abort_transfer(SdoAbortCode::ToggleBitNotAlternated);
+                }
+                let new_len = len + data.len();
+                if new_len > buffer.len() {
+                    return self.abort_transfer(SdoAbortCode::LengthTooHigh);
+                }
+                buffer[len..new_len].copy_from_slice(data.as_slice());
+                if !last {
+                    self.sdo_transfer = SdoTransfer::Download {
+                        address,
+                        size_bytes,
+                        buffer,
+                        len: new_len,
+                        toggle: !toggle,
+                    };
+                    return Some(SdoResponse::DownloadSegmentAck { toggle });
+                }
+                self.sdo_transfer = SdoTransfer::Idle;
+                if size_bytes.is_some_and(|n| n != new_len as u32) {
+                    return abort(address, SdoAbortCode::LengthMismatch);
+                }
+                let Some(value) = SdoValue::new(new_len as u8, u32::from_le_bytes(buffer)) else {
+                    return abort(address, SdoAbortCode::LengthTooLow);
+                };
+                Some(match self.write_object(address, value, now_ns) {
+                    Ok(()) => SdoResponse::DownloadSegmentAck { toggle },
+                    Err(code) => SdoResponse::Abort { address, code },
+                })
+            }
+            SdoRequest::UploadSegment { toggle } => {
+                let SdoTransfer::Upload {
+                    address,
+                    data,
+                    offset,
+                    toggle: expected_toggle,
+                } = self.sdo_transfer
+                else {
+                    return self.abort_transfer(SdoAbortCode::InvalidCommandSpecifier);
+                };
+                if toggle != expected_toggle {
+                    return self.abort_transfer(SdoAbortCode::ToggleBitNotAlternated);
+                }
+                let end = (offset + SegmentData::CAPACITY).min(data.len());
+                let last = end == data.len();
+                self.sdo_transfer = if last {
+                    SdoTransfer::Idle
+                } else {
+                    SdoTransfer::Upload {
+                        address,
+                        data,
+                        offset: end,
+                        toggle: !toggle,
+                    }
+                };
+                Some(SdoResponse::UploadSegment {
+                    toggle,
+                    data: SegmentData::new(&data[offset..end]),
+                    last,
+                })
+            }
+            // Block transfer is optional in CiA 301; a server without it aborts the initiate
+            // with 0x05040001 and the client falls back to segmented transfer.
+            SdoRequest::Unsupported { address, .. } => {
+                self.sdo_transfer = SdoTransfer::Idle;
+                abort(address, SdoAbortCode::InvalidCommandSpecifier)
+            }
+            SdoRequest::Abort { .. } => {
+                self.sdo_transfer = SdoTransfer::Idle;
+                None
+            }
+        }
+    }
+
+    /// Expedited for up to 4 bytes, else the initiate of a segmented upload.
+    fn start_string_upload(&mut self, address: ObjectAddress, text: &'static [u8]) -> SdoResponse {
+        if text.len() <= 4 {
+            let mut raw = [0u8; 4];
+            raw[..text.len()].copy_from_slice(text);
+            if let Some(value) = SdoValue::new(text.len() as u8, u32::from_le_bytes(raw)) {
+                return SdoResponse::Upload { address, value };
+            }
+        }
+        self.sdo_transfer = SdoTransfer::Upload {
+            address,
+            data: text,
+            offset: 0,
+            toggle: false,
         };
-        out.push_frame(encode_response(self.config.node, &response))
+        SdoResponse::SegmentedUpload {
+            address,
+            size_bytes: Some(text.len() as u32),
+        }
+    }
+
+    /// Ends the transfer in progress with an abort naming its object (`0x0000:00` if none).
+    fn abort_transfer(&mut self, code: SdoAbortCode) -> Option<SdoResponse> {
+        let address = match self.sdo_transfer {
+            SdoTransfer::Upload { address, .. } | SdoTransfer::Download { address, .. } => address,
+            SdoTransfer::Idle => ObjectAddress::new(0, 0),
+        };
+        self.sdo_transfer = SdoTransfer::Idle;
+        Some(SdoResponse::Abort { address, code })
     }
 
     /// Reads an object as the SDO server would (also used to build TPDOs).
@@ -629,13 +963,39 @@ impl DriveEmulator {
             od::DEVICE_TYPE => only_sub0(SdoValue::u32(EMULATOR_DEVICE_TYPE)),
             od::ERROR_REGISTER => only_sub0(SdoValue::u8(self.error_register)),
             od::COMM_CYCLE_PERIOD => only_sub0(SdoValue::u32(self.comm_cycle_period_us)),
+            // Strings are served by segmented upload; no 4-byte view of them exists.
+            od::DEVICE_NAME | od::SOFTWARE_VERSION if sub == 0 => {
+                Err(SdoAbortCode::LengthTooHigh)
+            }
+            od::DEVICE_NAME | od::SOFTWARE_VERSION => Err(SdoAbortCode::SubIndexDoesNotExist),
             od::PRODUCER_HEARTBEAT_TIME => only_sub0(SdoValue::u16(self.heartbeat_time_ms)),
-            0x1400..=0x1403 | 0x1800..=0x1803 => {
+            od::IDENTITY => match sub {
+                0 => Ok(SdoValue::u8(4)),
+                1 => Ok(SdoValue::u32(self.identity.vendor_id)),
+                2 => Ok(SdoValue::u32(self.identity.product_code)),
+                3 => Ok(SdoValue::u32(self.identity.revision)),
+                4 => Ok(SdoValue::u32(self.identity.serial)),
+                _ => Err(SdoAbortCode::SubIndexDoesNotExist),
+            },
+            0x1400..=0x1403 => {
                 let slot = self.pdo_slot(index);
                 match sub {
-                    0 => Ok(SdoValue::u8(2)),
+                    0 => Ok(SdoValue::u8(5)),
                     1 => Ok(SdoValue::u32(slot.cob_id)),
                     2 => Ok(SdoValue::u8(slot.transmission_type)),
+                    5 => Ok(SdoValue::u16(slot.event_timer_ms)),
+                    _ => Err(SdoAbortCode::SubIndexDoesNotExist),
+                }
+            }
+            0x1800..=0x1803 => {
+                let slot = self.pdo_slot(index);
+                match sub {
+                    0 => Ok(SdoValue::u8(6)),
+                    1 => Ok(SdoValue::u32(slot.cob_id)),
+                    2 => Ok(SdoValue::u8(slot.transmission_type)),
+                    3 => Ok(SdoValue::u16(slot.inhibit_time_100us)),
+                    5 => Ok(SdoValue::u16(slot.event_timer_ms)),
+                    6 => Ok(SdoValue::u8(slot.sync_start)),
                     _ => Err(SdoAbortCode::SubIndexDoesNotExist),
                 }
             }
@@ -648,6 +1008,8 @@ impl DriveEmulator {
                 }
             }
             od::ABORT_CONNECTION_OPTION => only_sub0(SdoValue::i16(self.abort_connection_option)),
+            od::QUICK_STOP_OPTION => only_sub0(SdoValue::i16(self.quick_stop_option)),
+            od::SUPPORTED_DRIVE_MODES => only_sub0(SdoValue::u32(EMULATOR_SUPPORTED_DRIVE_MODES)),
             od::ERROR_CODE => only_sub0(SdoValue::u16(self.error_code)),
             od::CONTROLWORD => only_sub0(SdoValue::u16(self.controlword)),
             od::STATUSWORD => only_sub0(SdoValue::u16(self.statusword())),
@@ -692,6 +1054,9 @@ impl DriveEmulator {
         now_ns: u64,
     ) -> Result<(), SdoAbortCode> {
         let ObjectAddress { index, sub } = address;
+        if string_object(address).is_some() {
+            return Err(SdoAbortCode::ReadOnly);
+        }
         // Existence and sub-index are checked by reading first; read-only objects below.
         self.read_object(address)?;
         let size = |n_bytes: u8| {
@@ -710,7 +1075,9 @@ impl DriveEmulator {
             | od::POSITION_ACTUAL
             | od::VELOCITY_ACTUAL
             | od::TORQUE_ACTUAL
-            | od::ENCODER_RESOLUTION => Err(SdoAbortCode::ReadOnly),
+            | od::ENCODER_RESOLUTION
+            | od::IDENTITY
+            | od::SUPPORTED_DRIVE_MODES => Err(SdoAbortCode::ReadOnly),
             od::COMM_CYCLE_PERIOD => {
                 size(4)?;
                 self.comm_cycle_period_us = value.raw();
@@ -731,6 +1098,17 @@ impl DriveEmulator {
                     return Err(SdoAbortCode::ValueRange);
                 }
                 self.abort_connection_option = option as i16;
+                Ok(())
+            }
+            od::QUICK_STOP_OPTION => {
+                size(2)?;
+                // 0 disable drive function, 1..=4 stop then Switch on disabled, 5..=8 stop
+                // and stay in Quick stop active; the emulator's stop is a torque step to 0.
+                let option = value.as_signed();
+                if !(0..=8).contains(&option) {
+                    return Err(SdoAbortCode::ValueRange);
+                }
+                self.quick_stop_option = option as i16;
                 Ok(())
             }
             od::CONTROLWORD => {
@@ -785,7 +1163,14 @@ impl DriveEmulator {
     }
 
     fn write_pdo_comm(&mut self, index: u16, sub: u8, value: SdoValue) -> Result<(), SdoAbortCode> {
-        let (slot, _) = self.pdo_slot_mut(index);
+        let (slot, direction) = self.pdo_slot_mut(index);
+        let size = |n_bytes: u8| {
+            if value.size_bytes() == n_bytes {
+                Ok(())
+            } else {
+                Err(SdoAbortCode::LengthMismatch)
+            }
+        };
         match sub {
             0 => Err(SdoAbortCode::ReadOnly),
             1 => {
@@ -801,20 +1186,50 @@ impl DriveEmulator {
                 if slot.is_valid() && new_valid && (slot.cob_id & 0x7FF) != (cob_id & 0x7FF) {
                     return Err(SdoAbortCode::ValueRange);
                 }
-                slot.cob_id = cob_id & !(1 << 30);
+                slot.cob_id = match direction {
+                    // The emulator does not answer RTR: a TPDO must keep "no RTR" (bit 30).
+                    PdoDirection::Transmit if cob_id & PDO_COB_ID_NO_RTR == 0 => {
+                        return Err(SdoAbortCode::ValueRange);
+                    }
+                    PdoDirection::Transmit => cob_id,
+                    // Bit 30 is reserved for an RPDO.
+                    PdoDirection::Receive => cob_id & !PDO_COB_ID_NO_RTR,
+                };
                 slot.n_syncs_since_sent = 0;
                 Ok(())
             }
             2 => {
-                if value.size_bytes() != 1 {
-                    return Err(SdoAbortCode::LengthMismatch);
-                }
+                size(1)?;
                 let transmission_type = value.raw() as u8;
-                if (241..=251).contains(&transmission_type) {
+                // 241..=251 are reserved; 252/253 are RTR-only, and there is no RTR here.
+                if (241..=253).contains(&transmission_type) {
                     return Err(SdoAbortCode::ValueRange);
                 }
                 slot.transmission_type = transmission_type;
                 slot.n_syncs_since_sent = 0;
+                Ok(())
+            }
+            3 if direction == PdoDirection::Transmit => {
+                size(2)?;
+                // CiA 301: the inhibit time may only change while the PDO is invalid.
+                if slot.is_valid() {
+                    return Err(SdoAbortCode::ValueRange);
+                }
+                slot.inhibit_time_100us = value.raw() as u16;
+                Ok(())
+            }
+            5 => {
+                size(2)?;
+                slot.event_timer_ms = value.raw() as u16;
+                Ok(())
+            }
+            6 if direction == PdoDirection::Transmit => {
+                size(1)?;
+                let sync_start = value.raw() as u8;
+                if slot.is_valid() || sync_start > 240 {
+                    return Err(SdoAbortCode::ValueRange);
+                }
+                slot.sync_start = sync_start;
                 Ok(())
             }
             _ => Err(SdoAbortCode::SubIndexDoesNotExist),
@@ -865,6 +1280,15 @@ impl DriveEmulator {
             }
             _ => Err(SdoAbortCode::SubIndexDoesNotExist),
         }
+    }
+}
+
+/// The VISIBLE_STRING objects the emulator serves (by segmented upload when > 4 bytes).
+fn string_object(address: ObjectAddress) -> Option<&'static [u8]> {
+    match (address.index, address.sub) {
+        (od::DEVICE_NAME, 0) => Some(EMULATOR_DEVICE_NAME.as_bytes()),
+        (od::SOFTWARE_VERSION, 0) => Some(EMULATOR_SOFTWARE_VERSION.as_bytes()),
+        _ => None,
     }
 }
 

@@ -4,10 +4,16 @@
 pub const DEVICE_TYPE: u16 = 0x1000;
 /// `0x1001` error register (U8).
 pub const ERROR_REGISTER: u16 = 0x1001;
+/// `0x1008` manufacturer device name (VISIBLE_STRING, read by segmented upload).
+pub const DEVICE_NAME: u16 = 0x1008;
+/// `0x100A` manufacturer software version (VISIBLE_STRING).
+pub const SOFTWARE_VERSION: u16 = 0x100A;
 /// `0x1006` communication cycle period (U32, µs).
 pub const COMM_CYCLE_PERIOD: u16 = 0x1006;
 /// `0x1017` producer heartbeat time (U16, ms).
 pub const PRODUCER_HEARTBEAT_TIME: u16 = 0x1017;
+/// `0x1018` identity object (sub 1 vendor id, 2 product code, 3 revision, 4 serial; U32).
+pub const IDENTITY: u16 = 0x1018;
 /// `0x1400` RPDO1 communication parameter (RPDO n at `+ n − 1`).
 pub const RPDO_COMM_BASE: u16 = 0x1400;
 /// `0x1600` RPDO1 mapping parameter (RPDO n at `+ n − 1`).
@@ -24,6 +30,8 @@ pub const ABORT_CONNECTION_OPTION: u16 = 0x6007;
 pub const CONTROLWORD: u16 = 0x6040;
 /// `0x6041` statusword (U16).
 pub const STATUSWORD: u16 = 0x6041;
+/// `0x605A` quick stop option code (I16).
+pub const QUICK_STOP_OPTION: u16 = 0x605A;
 /// `0x6060` modes of operation (I8).
 pub const MODES_OF_OPERATION: u16 = 0x6060;
 /// `0x6061` modes of operation display (I8).
@@ -42,6 +50,9 @@ pub const TORQUE_ACTUAL: u16 = 0x6077;
 pub const ENCODER_RESOLUTION: u16 = 0x608F;
 /// `0x6091` gear ratio (sub 1 motor revolutions / sub 2 shaft revolutions).
 pub const GEAR_RATIO: u16 = 0x6091;
+
+/// `0x6502` supported drive modes (U32; bit 9 = cyclic synchronous torque).
+pub const SUPPORTED_DRIVE_MODES: u16 = 0x6502;
 
 /// CiA 402 device profile number, the low 16 bits of `0x1000`.
 pub const DEVICE_PROFILE_402: u32 = 402;

@@ -12,6 +12,9 @@ use crate::sdo::{ObjectAddress, SdoValue};
 pub const MAX_MAPPED_ENTRIES: usize = 8;
 /// COB-ID bit 31: PDO does not exist / is disabled.
 pub const PDO_COB_ID_INVALID: u32 = 1 << 31;
+/// COB-ID bit 30 of a TPDO: no RTR allowed. tdcim never requests PDOs by remote frame
+/// (CiA recommends against RTR), so every TPDO it configures has this bit set.
+pub const PDO_COB_ID_NO_RTR: u32 = 1 << 30;
 /// Transmission type 1: synchronous, on every SYNC.
 pub const TRANSMISSION_SYNC_EVERY: u8 = 1;
 
@@ -201,7 +204,7 @@ impl PdoConfig {
     /// (5) transmission type; (6) COB-ID without bit 31 (enable).
     pub fn write(&self, step_idx: usize) -> Option<SdoWrite> {
         let n_entries = usize::from(self.n_entries);
-        let cob_id = u32::from(self.cob_id);
+        let cob_id = u32::from(self.cob_id) | no_rtr_bit(self.direction);
         let comm = self.comm_index();
         let map = self.map_index();
         let write = |index, sub, value| SdoWrite {
@@ -241,12 +244,22 @@ pub fn default_pdo_cob_id(direction: PdoDirection, pdo_number: u8, node: NodeId)
     base + 0x100 * u16::from(pdo_number.saturating_sub(1)) + u16::from(node.get())
 }
 
-/// The SDO write that disables a PDO (COB-ID with bit 31 set).
+/// Bit 30 (no RTR) for a TPDO's COB-ID, 0 for an RPDO's (where the bit is reserved).
+pub fn no_rtr_bit(direction: PdoDirection) -> u32 {
+    match direction {
+        PdoDirection::Receive => 0,
+        PdoDirection::Transmit => PDO_COB_ID_NO_RTR,
+    }
+}
+
+/// The SDO write that disables a PDO (COB-ID with bit 31 set; bit 30 too for a TPDO).
 pub fn disable_pdo_write(direction: PdoDirection, pdo_number: u8, node: NodeId) -> SdoWrite {
     SdoWrite {
         address: ObjectAddress::new(comm_index(direction, pdo_number), 1),
         value: SdoValue::u32(
-            u32::from(default_pdo_cob_id(direction, pdo_number, node)) | PDO_COB_ID_INVALID,
+            u32::from(default_pdo_cob_id(direction, pdo_number, node))
+                | PDO_COB_ID_INVALID
+                | no_rtr_bit(direction),
         ),
     }
 }
@@ -476,14 +489,15 @@ mod tests {
         assert_eq!(
             frames(&config, n5),
             [
-                "605#2300180185010080",
+                // Bit 30 set: no RTR on this TPDO (0xC0000185 to disable, 0x40000185 to enable).
+                "605#23001801850100C0",
                 "605#2F001A0000000000",
                 "605#23001A0110004160",
                 "605#23001A0220006460",
                 "605#23001A0310007760",
                 "605#2F001A0003000000",
                 "605#2F00180201000000",
-                "605#2300180185010000",
+                "605#2300180185010040",
             ]
         );
     }
@@ -498,13 +512,18 @@ mod tests {
         assert_eq!(
             frames(&config, n3),
             [
-                "603#2301180183020080",
+                "603#23011801830200C0",
                 "603#2F011A0000000000",
                 "603#23011A0120006C60",
                 "603#2F011A0001000000",
                 "603#2F01180201000000",
-                "603#2301180183020000",
+                "603#2301180183020040",
             ]
+        );
+        let disable_tpdo = disable_pdo_write(PdoDirection::Transmit, 4, n3);
+        assert_eq!(
+            download_request(n3, disable_tpdo.address, disable_tpdo.value).to_string(),
+            "603#23031801830400C0"
         );
         let disable = disable_pdo_write(PdoDirection::Receive, 3, n3);
         assert_eq!(

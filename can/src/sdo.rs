@@ -1,6 +1,8 @@
-//! Expedited SDO transfers (CiA 301): upload and download requests and responses, and
-//! abort with the standard abort codes. Segmented and block transfers are not supported;
-//! a segmented-initiate frame decodes to a variant so a caller can abort it cleanly.
+//! SDO transfers (CiA 301): expedited and segmented upload and download (initiate,
+//! segments with their toggle bit, acknowledgements) and abort with the standard abort
+//! codes. Block transfers are not implemented: a block-initiate frame decodes to
+//! [`SdoRequest::Unsupported`] so a server can answer it with abort `0x05040001`, which
+//! CiA 301 lets a client take as "fall back to segmented".
 
 use core::fmt;
 
@@ -374,13 +376,35 @@ pub enum SdoRequest {
         /// Value written.
         value: SdoValue,
     },
-    /// Initiate upload (read).
+    /// Initiate upload (read); the server answers expedited or starts a segmented upload.
     Upload {
         /// Object read.
         address: ObjectAddress,
     },
-    /// A transfer this codec does not support (segmented/block); the server should abort
-    /// with [`SdoAbortCode::InvalidCommandSpecifier`].
+    /// Initiate a segmented download (write); the data follows in
+    /// [`SdoRequest::DownloadSegment`]s.
+    DownloadSegmented {
+        /// Object written.
+        address: ObjectAddress,
+        /// Total size announced (`s = 1`), or `None` when not indicated.
+        size_bytes: Option<u32>,
+    },
+    /// One segment of a segmented download.
+    DownloadSegment {
+        /// Toggle bit: 0 for the first segment, then alternating.
+        toggle: bool,
+        /// The segment's data, 0..=7 bytes.
+        data: SegmentData,
+        /// `c = 1`: no more segments follow.
+        last: bool,
+    },
+    /// Request for the next segment of a segmented upload.
+    UploadSegment {
+        /// Toggle bit: 0 for the first segment, then alternating.
+        toggle: bool,
+    },
+    /// A transfer this codec does not support (block transfer, unknown command specifier);
+    /// the server should abort with [`SdoAbortCode::InvalidCommandSpecifier`].
     Unsupported {
         /// The address bytes of the frame, as sent.
         address: ObjectAddress,
@@ -411,13 +435,27 @@ pub enum SdoResponse {
         /// Value read.
         value: SdoValue,
     },
-    /// The server started a segmented upload (object larger than 4 bytes); not supported
-    /// by this codec.
+    /// The server started a segmented upload; the client fetches the data with
+    /// [`SdoRequest::UploadSegment`].
     SegmentedUpload {
         /// Object read.
         address: ObjectAddress,
-        /// Announced size in bytes.
-        size_bytes: u32,
+        /// Announced size in bytes (`s = 1`), or `None` when not indicated.
+        size_bytes: Option<u32>,
+    },
+    /// One segment of a segmented upload.
+    UploadSegment {
+        /// Toggle bit, equal to the request's.
+        toggle: bool,
+        /// The segment's data, 0..=7 bytes.
+        data: SegmentData,
+        /// `c = 1`: the upload is complete.
+        last: bool,
+    },
+    /// A download segment confirmed.
+    DownloadSegmentAck {
+        /// Toggle bit, equal to the segment's.
+        toggle: bool,
     },
     /// Transfer aborted by the server.
     Abort {
@@ -429,22 +467,97 @@ pub enum SdoResponse {
 }
 
 impl SdoResponse {
-    /// The object the response refers to.
-    pub fn address(&self) -> ObjectAddress {
+    /// The object the response refers to; `None` for segments, which carry no address.
+    pub fn address(&self) -> Option<ObjectAddress> {
         match *self {
             SdoResponse::DownloadAck { address }
             | SdoResponse::Upload { address, .. }
             | SdoResponse::SegmentedUpload { address, .. }
-            | SdoResponse::Abort { address, .. } => address,
+            | SdoResponse::Abort { address, .. } => Some(address),
+            SdoResponse::UploadSegment { .. } | SdoResponse::DownloadSegmentAck { .. } => None,
         }
     }
 }
 
+/// The data of one SDO segment: up to 7 bytes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub struct SegmentData {
+    bytes: [u8; 7],
+    len: u8,
+}
+
+impl SegmentData {
+    /// Most bytes one segment carries.
+    pub const CAPACITY: usize = 7;
+
+    /// The first up to 7 bytes of `data`.
+    pub fn new(data: &[u8]) -> Self {
+        let len = data.len().min(Self::CAPACITY);
+        let mut bytes = [0u8; 7];
+        bytes[..len].copy_from_slice(&data[..len]);
+        Self {
+            bytes,
+            len: len as u8,
+        }
+    }
+
+    /// The bytes.
+    pub fn as_slice(&self) -> &[u8] {
+        &self.bytes[..usize::from(self.len)]
+    }
+
+    /// Number of bytes, 0..=7.
+    pub fn len(&self) -> usize {
+        usize::from(self.len)
+    }
+
+    /// True for an empty segment.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
+const CCS_DOWNLOAD_SEGMENT: u8 = 0;
 const CCS_DOWNLOAD_INITIATE: u8 = 1;
 const CCS_UPLOAD_INITIATE: u8 = 2;
+const CCS_UPLOAD_SEGMENT: u8 = 3;
 const CS_ABORT: u8 = 4;
+const SCS_UPLOAD_SEGMENT: u8 = 0;
+const SCS_DOWNLOAD_SEGMENT: u8 = 1;
 const SCS_UPLOAD_INITIATE: u8 = 2;
 const SCS_DOWNLOAD_INITIATE: u8 = 3;
+/// Toggle bit of segment frames (bit 4 of the command byte).
+const TOGGLE_BIT: u8 = 0x10;
+
+/// A segment frame: `cs<<5 | t<<4 | (7 - len)<<1 | c`, then up to 7 data bytes.
+fn segment_payload(cs: u8, toggle: bool, data: SegmentData, last: bool) -> [u8; 8] {
+    let mut payload = [0u8; 8];
+    payload[0] = (cs << 5)
+        | if toggle { TOGGLE_BIT } else { 0 }
+        | (((SegmentData::CAPACITY - data.len()) as u8) << 1)
+        | u8::from(last);
+    payload[1..1 + data.len()].copy_from_slice(data.as_slice());
+    payload
+}
+
+/// Reads the toggle, data and last flag of a segment frame (`n` = bytes without data).
+fn segment_of(payload: &[u8]) -> (bool, SegmentData, bool) {
+    let command = payload[0];
+    let n_unused = usize::from((command >> 1) & 0b111);
+    let len = SegmentData::CAPACITY - n_unused;
+    (
+        command & TOGGLE_BIT != 0,
+        SegmentData::new(&payload[1..1 + len]),
+        command & 0b1 != 0,
+    )
+}
+
+/// A command byte with only the specifier and the toggle bit (segment request / ack).
+fn toggle_payload(cs: u8, toggle: bool) -> [u8; 8] {
+    let mut payload = [0u8; 8];
+    payload[0] = (cs << 5) | if toggle { TOGGLE_BIT } else { 0 };
+    payload
+}
 
 fn sdo_payload(command: u8, address: ObjectAddress, data: [u8; 4]) -> [u8; 8] {
     let index = address.index.to_le_bytes();
@@ -493,6 +606,18 @@ pub fn encode_request(node: NodeId, request: &SdoRequest) -> CanFrame {
             value.to_le_bytes(),
         ),
         SdoRequest::Upload { address } => sdo_payload(CCS_UPLOAD_INITIATE << 5, address, [0; 4]),
+        SdoRequest::DownloadSegmented {
+            address,
+            size_bytes,
+        } => sdo_payload(
+            (CCS_DOWNLOAD_INITIATE << 5) | u8::from(size_bytes.is_some()),
+            address,
+            size_bytes.unwrap_or(0).to_le_bytes(),
+        ),
+        SdoRequest::DownloadSegment { toggle, data, last } => {
+            segment_payload(CCS_DOWNLOAD_SEGMENT, toggle, data, last)
+        }
+        SdoRequest::UploadSegment { toggle } => toggle_payload(CCS_UPLOAD_SEGMENT, toggle),
         SdoRequest::Unsupported { address, command } => sdo_payload(command, address, [0; 4]),
         SdoRequest::Abort { address, code } => {
             sdo_payload(CS_ABORT << 5, address, code.code().to_le_bytes())
@@ -526,11 +651,22 @@ pub fn decode_request(frame: &CanFrame) -> Result<(NodeId, SdoRequest), FrameErr
     }
     let (command, address, data) = split(payload);
     let request = match command >> 5 {
+        CCS_DOWNLOAD_SEGMENT => {
+            let (toggle, data, last) = segment_of(payload);
+            SdoRequest::DownloadSegment { toggle, data, last }
+        }
         CCS_DOWNLOAD_INITIATE if command & 0b10 != 0 => SdoRequest::Download {
             address,
             value: expedited_value(command, data),
         },
+        CCS_DOWNLOAD_INITIATE => SdoRequest::DownloadSegmented {
+            address,
+            size_bytes: (command & 0b01 != 0).then_some(data),
+        },
         CCS_UPLOAD_INITIATE => SdoRequest::Upload { address },
+        CCS_UPLOAD_SEGMENT => SdoRequest::UploadSegment {
+            toggle: command & TOGGLE_BIT != 0,
+        },
         CS_ABORT => SdoRequest::Abort {
             address,
             code: SdoAbortCode::from_code(data),
@@ -555,10 +691,14 @@ pub fn encode_response(node: NodeId, response: &SdoResponse) -> CanFrame {
             address,
             size_bytes,
         } => sdo_payload(
-            (SCS_UPLOAD_INITIATE << 5) | 0b01,
+            (SCS_UPLOAD_INITIATE << 5) | u8::from(size_bytes.is_some()),
             address,
-            size_bytes.to_le_bytes(),
+            size_bytes.unwrap_or(0).to_le_bytes(),
         ),
+        SdoResponse::UploadSegment { toggle, data, last } => {
+            segment_payload(SCS_UPLOAD_SEGMENT, toggle, data, last)
+        }
+        SdoResponse::DownloadSegmentAck { toggle } => toggle_payload(SCS_DOWNLOAD_SEGMENT, toggle),
         SdoResponse::Abort { address, code } => {
             sdo_payload(CS_ABORT << 5, address, code.code().to_le_bytes())
         }
@@ -581,6 +721,13 @@ pub fn decode_response(frame: &CanFrame) -> Result<(NodeId, SdoResponse), FrameE
     }
     let (command, address, data) = split(payload);
     let response = match command >> 5 {
+        SCS_UPLOAD_SEGMENT => {
+            let (toggle, data, last) = segment_of(payload);
+            SdoResponse::UploadSegment { toggle, data, last }
+        }
+        SCS_DOWNLOAD_SEGMENT => SdoResponse::DownloadSegmentAck {
+            toggle: command & TOGGLE_BIT != 0,
+        },
         SCS_DOWNLOAD_INITIATE => SdoResponse::DownloadAck { address },
         SCS_UPLOAD_INITIATE if command & 0b10 != 0 => SdoResponse::Upload {
             address,
@@ -588,7 +735,7 @@ pub fn decode_response(frame: &CanFrame) -> Result<(NodeId, SdoResponse), FrameE
         },
         SCS_UPLOAD_INITIATE => SdoResponse::SegmentedUpload {
             address,
-            size_bytes: data,
+            size_bytes: (command & 0b01 != 0).then_some(data),
         },
         CS_ABORT => SdoResponse::Abort {
             address,
@@ -729,12 +876,116 @@ mod tests {
         );
         let segmented = SdoResponse::SegmentedUpload {
             address,
-            size_bytes: 20,
+            size_bytes: Some(20),
         };
         assert_eq!(
             decode_response(&encode_response(node(7), &segmented)),
             Ok((node(7), segmented))
         );
+    }
+
+    #[test]
+    fn segmented_upload_golden_frames_match_cia_301() {
+        let name = ObjectAddress::new(0x1008, 0);
+        // Initiate upload of 0x1008 (device name), node 5.
+        assert_eq!(upload_request(node(5), name).to_string(), "605#4008100000000000");
+        // The server announces a segmented upload of 10 bytes: command 0x41 (e = 0, s = 1).
+        let initiate = SdoResponse::SegmentedUpload {
+            address: name,
+            size_bytes: Some(10),
+        };
+        assert_eq!(
+            encode_response(node(5), &initiate).to_string(),
+            "585#410810000A000000"
+        );
+        // Segment requests: 0x60 with toggle 0, 0x70 with toggle 1.
+        assert_eq!(
+            encode_request(node(5), &SdoRequest::UploadSegment { toggle: false }).to_string(),
+            "605#6000000000000000"
+        );
+        assert_eq!(
+            encode_request(node(5), &SdoRequest::UploadSegment { toggle: true }).to_string(),
+            "605#7000000000000000"
+        );
+        // Segment 1: toggle 0, 7 bytes (n = 0), not last: command 0x00.
+        let first = SdoResponse::UploadSegment {
+            toggle: false,
+            data: SegmentData::new(b"tdcim d"),
+            last: false,
+        };
+        assert_eq!(
+            encode_response(node(5), &first).to_string(),
+            "585#007464636D696D2064"
+        );
+        // Segment 2: toggle 1, 3 bytes (n = 4), last: 0x10 | 4 << 1 | 1 = 0x19, padding zero.
+        let last = SdoResponse::UploadSegment {
+            toggle: true,
+            data: SegmentData::new(b"rv1"),
+            last: true,
+        };
+        assert_eq!(
+            encode_response(node(5), &last).to_string(),
+            "585#1972763100000000"
+        );
+        for response in [initiate, first, last] {
+            assert_eq!(
+                decode_response(&encode_response(node(5), &response)),
+                Ok((node(5), response))
+            );
+        }
+        // Without size indication (s = 0) the command is 0x40 and the size is None.
+        let unsized_frame = CanFrame::new(0x585, &[0x40, 0x08, 0x10, 0, 0, 0, 0, 0]).unwrap();
+        assert_eq!(
+            decode_response(&unsized_frame).unwrap().1,
+            SdoResponse::SegmentedUpload {
+                address: name,
+                size_bytes: None
+            }
+        );
+    }
+
+    #[test]
+    fn segmented_download_golden_frames_match_cia_301() {
+        let address = ObjectAddress::new(0x1017, 0);
+        let initiate = SdoRequest::DownloadSegmented {
+            address,
+            size_bytes: Some(2),
+        };
+        assert_eq!(
+            encode_request(node(5), &initiate).to_string(),
+            "605#2117100002000000"
+        );
+        // The server acknowledges the initiate like an expedited one (0x60).
+        assert_eq!(
+            encode_response(node(5), &SdoResponse::DownloadAck { address }).to_string(),
+            "585#6017100000000000"
+        );
+        // One segment, toggle 0, 2 bytes (n = 5), last: 5 << 1 | 1 = 0x0B.
+        let segment = SdoRequest::DownloadSegment {
+            toggle: false,
+            data: SegmentData::new(&[0x64, 0x00]),
+            last: true,
+        };
+        assert_eq!(
+            encode_request(node(5), &segment).to_string(),
+            "605#0B64000000000000"
+        );
+        // Segment acknowledgements: 0x20 (toggle 0), 0x30 (toggle 1).
+        for (toggle, text) in [(false, "585#2000000000000000"), (true, "585#3000000000000000")] {
+            let ack = SdoResponse::DownloadSegmentAck { toggle };
+            assert_eq!(encode_response(node(5), &ack).to_string(), text);
+            assert_eq!(
+                decode_response(&encode_response(node(5), &ack)),
+                Ok((node(5), ack))
+            );
+        }
+        for request in [initiate, segment] {
+            assert_eq!(
+                decode_request(&encode_request(node(5), &request)),
+                Ok((node(5), request))
+            );
+        }
+        assert_eq!(SdoResponse::DownloadSegmentAck { toggle: true }.address(), None);
     }
 
     #[test]
@@ -748,13 +999,22 @@ mod tests {
                 value: SdoValue::u32(0x0403_0201)
             }
         );
-        // Segmented download initiate (e = 0) is reported as unsupported.
+        // Segmented download initiate (e = 0, s = 1): size in bytes 4..7.
         let segmented = CanFrame::new(0x601, &[0x21, 0x00, 0x20, 0x00, 9, 0, 0, 0]).unwrap();
         assert_eq!(
             decode_request(&segmented).unwrap().1,
+            SdoRequest::DownloadSegmented {
+                address: ObjectAddress::new(0x2000, 0),
+                size_bytes: Some(9)
+            }
+        );
+        // Block download initiate (ccs 6) is reported as unsupported.
+        let block = CanFrame::new(0x601, &[0xC6, 0x00, 0x20, 0x00, 9, 0, 0, 0]).unwrap();
+        assert_eq!(
+            decode_request(&block).unwrap().1,
             SdoRequest::Unsupported {
                 address: ObjectAddress::new(0x2000, 0),
-                command: 0x21
+                command: 0xC6
             }
         );
     }
