@@ -1317,7 +1317,7 @@ mod tests {
     use crate::pdo::{
         CstRpdo1, CstTpdo1, CstTpdo2, cst_rpdo1_config, cst_tpdo1_config, cst_tpdo2_config,
     };
-    use crate::sdo::{download_request, upload_request};
+    use crate::sdo::{SdoRequest, SdoResponse, SegmentData, download_request, upload_request};
     use crate::sync::encode_sync;
 
     const NODE: u8 = 5;
@@ -1426,9 +1426,15 @@ mod tests {
             write(&mut emu, 0x1600, 1, SdoValue::u32(0x6040_0010)),
             ["585#8000160100000106"]
         );
-        // Segmented download initiate → 0x05040001.
+        // Segmented download initiate of an unknown object → 0x06020000.
         let segmented = CanFrame::new(0x605, &[0x21, 0x00, 0x20, 0x00, 9, 0, 0, 0]).unwrap();
-        assert_eq!(send(&mut emu, segmented, 0), ["585#8000200001000405"]);
+        assert_eq!(send(&mut emu, segmented, 0), ["585#8000200000000206"]);
+        // Block download initiate (ccs 6) → 0x05040001: block transfer is not served.
+        let block = CanFrame::new(0x605, &[0xC6, 0x17, 0x10, 0x00, 2, 0, 0, 0]).unwrap();
+        assert_eq!(send(&mut emu, block, 0), ["585#8017100001000405"]);
+        // Block upload initiate (ccs 5) → 0x05040001.
+        let block = CanFrame::new(0x605, &[0xA4, 0x08, 0x10, 0x00, 127, 0, 0, 0]).unwrap();
+        assert_eq!(send(&mut emu, block, 0), ["585#8008100001000405"]);
         // Another node's request is ignored and counted.
         let before = emu.ignored_frames();
         assert!(
@@ -1440,6 +1446,395 @@ mod tests {
             .is_empty()
         );
         assert_eq!(emu.ignored_frames(), before + 1);
+    }
+
+    fn upload(emu: &mut DriveEmulator, index: u16, sub: u8) -> Vec<String> {
+        send(emu, upload_request(node(), ObjectAddress::new(index, sub)), 0)
+    }
+
+    fn request(emu: &mut DriveEmulator, request: SdoRequest) -> Vec<String> {
+        send(emu, crate::sdo::encode_request(node(), &request), 0)
+    }
+
+    #[test]
+    fn identity_drive_modes_and_quick_stop_option_are_served() {
+        let mut emu = booted();
+        // 0x1018: highest sub-index 4, vendor, product, revision, serial (= node id).
+        assert_eq!(upload(&mut emu, 0x1018, 0), ["585#4F18100004000000"]);
+        assert_eq!(upload(&mut emu, 0x1018, 1), ["585#431810010000C17D"]);
+        assert_eq!(upload(&mut emu, 0x1018, 2), ["585#4318100202040000"]);
+        assert_eq!(upload(&mut emu, 0x1018, 3), ["585#4318100300000100"]);
+        assert_eq!(upload(&mut emu, 0x1018, 4), ["585#4318100405000000"]);
+        assert_eq!(upload(&mut emu, 0x1018, 5), ["585#8018100511000906"]);
+        assert_eq!(
+            write(&mut emu, 0x1018, 1, SdoValue::u32(1)),
+            ["585#8018100102000106"]
+        );
+        // 0x6502: cyclic synchronous torque only (bit 9), read-only.
+        assert_eq!(upload(&mut emu, 0x6502, 0), ["585#4302650000020000"]);
+        assert_eq!(
+            write(&mut emu, 0x6502, 0, SdoValue::u32(0)),
+            ["585#8002650002000106"]
+        );
+        // 0x605A: default 6, 0..=8 accepted, 9 out of range.
+        assert_eq!(upload(&mut emu, 0x605A, 0), ["585#4B5A600006000000"]);
+        assert_eq!(
+            write(&mut emu, 0x605A, 0, SdoValue::i16(9)),
+            ["585#805A600030000906"]
+        );
+        assert_eq!(
+            write(&mut emu, 0x605A, 0, SdoValue::i16(2)),
+            ["585#605A600000000000"]
+        );
+        emu.set_identity(EmulatorIdentity {
+            revision: 0x0002_0003,
+            ..emu.identity()
+        });
+        assert_eq!(upload(&mut emu, 0x1018, 3), ["585#4318100303000200"]);
+    }
+
+    #[test]
+    fn quick_stop_option_decides_where_a_quick_stop_ends() {
+        for (option, end_state) in [
+            (6i16, DriveState::QuickStopActive),
+            (2, DriveState::SwitchOnDisabled),
+        ] {
+            let mut emu = booted();
+            write(&mut emu, 0x605A, 0, SdoValue::i16(option));
+            for controlword in [0x0006u16, 0x0007, 0x000F, 0x0002] {
+                write(&mut emu, 0x6040, 0, SdoValue::u16(controlword));
+            }
+            assert_eq!(emu.drive_state(), DriveState::QuickStopActive);
+            let mut out = FrameBuffer::<4>::new();
+            emu.tick(0, &mut out).unwrap();
+            assert_eq!(emu.drive_state(), end_state, "option {option}");
+        }
+    }
+
+    #[test]
+    fn device_name_is_served_by_segmented_upload_with_alternating_toggle() {
+        let mut emu = booted();
+        let name = EMULATOR_DEVICE_NAME.as_bytes();
+        assert_eq!(name.len(), 28);
+        // Initiate: segmented (0x41), size 28 = 0x1C.
+        assert_eq!(upload(&mut emu, 0x1008, 0), ["585#410810001C000000"]);
+        let mut received = Vec::new();
+        let mut frames = Vec::new();
+        for segment_idx in 0..4 {
+            let toggle = segment_idx % 2 == 1;
+            let answer = request(&mut emu, SdoRequest::UploadSegment { toggle });
+            assert_eq!(answer.len(), 1);
+            let frame = CanFrame::new(
+                0x585,
+                &(0..8)
+                    .map(|i| u8::from_str_radix(&answer[0][4 + 2 * i..6 + 2 * i], 16).unwrap())
+                    .collect::<Vec<_>>(),
+            )
+            .unwrap();
+            let (_, response) = crate::sdo::decode_response(&frame).unwrap();
+            let SdoResponse::UploadSegment {
+                toggle: t,
+                data,
+                last,
+            } = response
+            else {
+                panic!("{response:?}");
+            };
+            assert_eq!(t, toggle);
+            assert_eq!(last, segment_idx == 3);
+            received.extend_from_slice(data.as_slice());
+            frames.push(answer[0].clone());
+        }
+        assert_eq!(received, name);
+        // 4 segments of 7 bytes: commands 0x00, 0x10, 0x00, 0x11 (toggle 1, n = 0, last).
+        assert_eq!(
+            frames,
+            [
+                "585#00746463696D2065",
+                "585#106D756C61746564",
+                "585#0020436941203430",
+                "585#1132206472697665"
+            ]
+        );
+        // The transfer is over: another segment request is a protocol error.
+        assert_eq!(
+            request(&mut emu, SdoRequest::UploadSegment { toggle: false }),
+            ["585#8000000001000405"]
+        );
+        // A wrong toggle bit aborts with 0x05030000.
+        upload(&mut emu, 0x1008, 0);
+        assert_eq!(
+            request(&mut emu, SdoRequest::UploadSegment { toggle: true }),
+            ["585#8008100000000305"]
+        );
+        // Strings are read-only, expedited or segmented.
+        assert_eq!(
+            write(&mut emu, 0x1008, 0, SdoValue::u32(0)),
+            ["585#8008100002000106"]
+        );
+    }
+
+    #[test]
+    fn segmented_download_writes_like_an_expedited_one() {
+        let mut emu = booted();
+        let heartbeat = ObjectAddress::new(0x1017, 0);
+        // Initiate with size 2 → 0x60 ack; one last segment of 2 bytes → ack toggle 0.
+        assert_eq!(
+            request(
+                &mut emu,
+                SdoRequest::DownloadSegmented {
+                    address: heartbeat,
+                    size_bytes: Some(2)
+                }
+            ),
+            ["585#6017100000000000"]
+        );
+        assert_eq!(
+            request(
+                &mut emu,
+                SdoRequest::DownloadSegment {
+                    toggle: false,
+                    data: SegmentData::new(&[0x64, 0x00]),
+                    last: true
+                }
+            ),
+            ["585#2000000000000000"]
+        );
+        assert_eq!(upload(&mut emu, 0x1017, 0), ["585#4B17100064000000"]);
+        // Unsized initiate, two segments (toggle 0 then 1): 0x1006 = 0x000003E8.
+        request(
+            &mut emu,
+            SdoRequest::DownloadSegmented {
+                address: ObjectAddress::new(0x1006, 0),
+                size_bytes: None,
+            },
+        );
+        assert_eq!(
+            request(
+                &mut emu,
+                SdoRequest::DownloadSegment {
+                    toggle: false,
+                    data: SegmentData::new(&[0xE8, 0x03]),
+                    last: false
+                }
+            ),
+            ["585#2000000000000000"]
+        );
+        assert_eq!(
+            request(
+                &mut emu,
+                SdoRequest::DownloadSegment {
+                    toggle: true,
+                    data: SegmentData::new(&[0x00, 0x00]),
+                    last: true
+                }
+            ),
+            ["585#3000000000000000"]
+        );
+        assert_eq!(upload(&mut emu, 0x1006, 0), ["585#43061000E8030000"]);
+        // Announced size larger than the object → 0x06070012 at the initiate.
+        assert_eq!(
+            request(
+                &mut emu,
+                SdoRequest::DownloadSegmented {
+                    address: heartbeat,
+                    size_bytes: Some(8)
+                }
+            ),
+            ["585#8017100012000706"]
+        );
+        // A repeated toggle bit → 0x05030000, and the value is not written.
+        request(
+            &mut emu,
+            SdoRequest::DownloadSegmented {
+                address: heartbeat,
+                size_bytes: Some(2),
+            },
+        );
+        request(
+            &mut emu,
+            SdoRequest::DownloadSegment {
+                toggle: false,
+                data: SegmentData::new(&[0x01]),
+                last: false,
+            },
+        );
+        assert_eq!(
+            request(
+                &mut emu,
+                SdoRequest::DownloadSegment {
+                    toggle: false,
+                    data: SegmentData::new(&[0x00]),
+                    last: true
+                }
+            ),
+            ["585#8017100000000305"]
+        );
+        assert_eq!(upload(&mut emu, 0x1017, 0), ["585#4B17100064000000"]);
+        // A segment without a transfer → 0x05040001.
+        assert_eq!(
+            request(
+                &mut emu,
+                SdoRequest::DownloadSegment {
+                    toggle: false,
+                    data: SegmentData::new(&[0x00]),
+                    last: true
+                }
+            ),
+            ["585#8000000001000405"]
+        );
+    }
+
+    #[test]
+    fn pdo_communication_records_have_the_standard_sub_indices() {
+        let mut emu = booted();
+        // TPDO1: highest sub-index 6; COB-ID with bit 30 (no RTR): 0x40000185.
+        assert_eq!(upload(&mut emu, 0x1800, 0), ["585#4F00180006000000"]);
+        assert_eq!(upload(&mut emu, 0x1800, 1), ["585#4300180185010040"]);
+        assert_eq!(upload(&mut emu, 0x1800, 2), ["585#4F001802FF000000"]);
+        assert_eq!(upload(&mut emu, 0x1800, 3), ["585#4B00180300000000"]);
+        assert_eq!(upload(&mut emu, 0x1800, 4), ["585#8000180411000906"]);
+        assert_eq!(upload(&mut emu, 0x1800, 5), ["585#4B00180500000000"]);
+        assert_eq!(upload(&mut emu, 0x1800, 6), ["585#4F00180600000000"]);
+        assert_eq!(upload(&mut emu, 0x1800, 7), ["585#8000180711000906"]);
+        // RPDO1: highest sub-index 5 (no inhibit time, no SYNC start on an RPDO).
+        assert_eq!(upload(&mut emu, 0x1400, 0), ["585#4F00140005000000"]);
+        assert_eq!(upload(&mut emu, 0x1400, 1), ["585#4300140105020000"]);
+        assert_eq!(upload(&mut emu, 0x1400, 3), ["585#8000140311000906"]);
+        assert_eq!(upload(&mut emu, 0x1400, 5), ["585#4B00140500000000"]);
+        // Sub 0 is read-only.
+        assert_eq!(
+            write(&mut emu, 0x1800, 0, SdoValue::u8(2)),
+            ["585#8000180002000106"]
+        );
+        // Inhibit time and SYNC start only while the PDO is invalid; event timer any time.
+        assert_eq!(
+            write(&mut emu, 0x1800, 3, SdoValue::u16(10)),
+            ["585#8000180330000906"]
+        );
+        assert_eq!(
+            write(&mut emu, 0x1800, 5, SdoValue::u16(20)),
+            ["585#6000180500000000"]
+        );
+        assert_eq!(
+            write(&mut emu, 0x1800, 1, SdoValue::u32(0xC000_0185)),
+            ["585#6000180100000000"]
+        );
+        assert_eq!(
+            write(&mut emu, 0x1800, 3, SdoValue::u16(10)),
+            ["585#6000180300000000"]
+        );
+        assert_eq!(
+            write(&mut emu, 0x1800, 6, SdoValue::u8(241)),
+            ["585#8000180630000906"]
+        );
+        assert_eq!(
+            write(&mut emu, 0x1800, 6, SdoValue::u8(3)),
+            ["585#6000180600000000"]
+        );
+        assert_eq!(upload(&mut emu, 0x1800, 6), ["585#4F00180603000000"]);
+        // Wrong size of an event timer → 0x06070010.
+        assert_eq!(
+            write(&mut emu, 0x1400, 5, SdoValue::u8(1)),
+            ["585#8000140510000706"]
+        );
+    }
+
+    #[test]
+    fn tpdos_advertise_no_rtr_and_refuse_rtr_only_settings() {
+        let mut emu = booted();
+        // The emulator does not answer remote frames: clearing bit 30 is refused…
+        assert_eq!(
+            write(&mut emu, 0x1800, 1, SdoValue::u32(0x8000_0185)),
+            ["585#8000180130000906"]
+        );
+        // …and so are the RTR-only transmission types 252 and 253.
+        for transmission_type in [252u8, 253] {
+            assert_eq!(
+                write(&mut emu, 0x1800, 2, SdoValue::u8(transmission_type)),
+                ["585#8000180230000906"]
+            );
+        }
+        // Every TPDO, enabled or not, reads back with bit 30 set.
+        for (sub_index, text) in [
+            (0x1800u16, "585#4300180185010040"),
+            (0x1801, "585#43011801850200C0"),
+            (0x1802, "585#43021801850300C0"),
+            (0x1803, "585#43031801850400C0"),
+        ] {
+            assert_eq!(upload(&mut emu, sub_index, 1), [text]);
+        }
+        // On an RPDO bit 30 is reserved: accepted and not stored.
+        assert_eq!(
+            write(&mut emu, 0x1401, 1, SdoValue::u32(0xC000_0305)),
+            ["585#6001140100000000"]
+        );
+        assert_eq!(upload(&mut emu, 0x1401, 1), ["585#4301140105030080"]);
+    }
+
+    #[test]
+    fn event_timer_tpdo_respects_the_inhibit_time_and_rpdo_deadline_raises_emcy() {
+        let mut emu = booted();
+        let ms = 1_000_000;
+        // TPDO1 (statusword, event-driven type 255): event timer 10 ms, inhibit 15 ms.
+        write(&mut emu, 0x1800, 1, SdoValue::u32(0xC000_0185));
+        write(&mut emu, 0x1800, 3, SdoValue::u16(150));
+        write(&mut emu, 0x1800, 1, SdoValue::u32(0x4000_0185));
+        write(&mut emu, 0x1800, 5, SdoValue::u16(10));
+        // RPDO1 deadline 30 ms.
+        write(&mut emu, 0x1400, 5, SdoValue::u16(30));
+        send(&mut emu, encode_nmt(NmtCommand::Start, NmtTarget::All), 0);
+        let mut sent_ms = Vec::new();
+        let mut emcys = Vec::new();
+        for now_ms in 0..=40u64 {
+            let mut out = FrameBuffer::<4>::new();
+            emu.tick(now_ms * ms, &mut out).unwrap();
+            for frame in out.as_slice() {
+                match frame.id() {
+                    0x185 => sent_ms.push(now_ms),
+                    0x085 => emcys.push((now_ms, frame.to_string())),
+                    _ => panic!("{frame}"),
+                }
+            }
+        }
+        assert_eq!(sent_ms, [15, 30]);
+        assert_eq!(emcys, [(31, "085#5082110000000000".to_string())]);
+        // 0x1001 reads what the EMCY carried.
+        assert_eq!(upload(&mut emu, 0x1001, 0), ["585#4F01100011000000"]);
+    }
+
+    #[test]
+    fn error_register_equals_what_the_emcy_carried() {
+        let mut emu = emulator(3_000_000);
+        let mut out = FrameBuffer::<8>::new();
+        emu.power_on(0, &mut out).unwrap();
+        for controlword in [0x0006u16, 0x0007, 0x000F] {
+            write(&mut emu, 0x6040, 0, SdoValue::u16(controlword));
+        }
+        send(&mut emu, encode_nmt(NmtCommand::Start, NmtTarget::All), 0);
+        out.clear();
+        emu.tick(3_000_001, &mut out).unwrap();
+        // SYNC timeout: EMCY 0x8100 with register 0x11 (generic + communication)…
+        assert_eq!(out.as_slice()[0].to_string(), "085#0081110000000000");
+        // …and 0x1001 says 0x11 too (it said 0x10 before).
+        assert_eq!(upload(&mut emu, 0x1001, 0), ["585#4F01100011000000"]);
+    }
+
+    #[test]
+    fn start_behaviour_heartbeat_at_once_and_late_first_tpdo() {
+        let mut emu = booted();
+        configure_cst(&mut emu, false);
+        write(&mut emu, 0x1017, 0, SdoValue::u16(100));
+        emu.set_start_behaviour(true, 3);
+        // Operational heartbeat right at the NMT start.
+        assert_eq!(
+            send(&mut emu, encode_nmt(NmtCommand::Start, NmtTarget::All), 0),
+            ["705#05"]
+        );
+        let n_tpdos: Vec<usize> = (0..5)
+            .map(|_| send(&mut emu, encode_sync(None), 0).len())
+            .collect();
+        assert_eq!(n_tpdos, [0, 0, 0, 1, 1]);
     }
 
     #[test]

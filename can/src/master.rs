@@ -1,5 +1,7 @@
-//! The CAN master for tdcim's CST axes: bring-up sequencer (NMT, SDO configuration with
-//! checked responses, NMT start, CiA 402 enable sequence) and the cyclic exchange (SYNC,
+//! The CAN master for tdcim's CST axes: bring-up sequencer (NMT, identity `0x1018` and
+//! device name `0x1008` read and optionally pinned, SDO configuration with checked
+//! responses, expedited or segmented uploads, NMT start, a window for the first TPDOs,
+//! CiA 402 enable sequence) and the cyclic exchange (SYNC,
 //! TPDO feedback with freshness, RPDO torque commands), with fault supervision (EMCY,
 //! heartbeat, missing TPDOs, drive state) and the fault reaction (quick stop).
 //!
@@ -22,14 +24,85 @@ use crate::pdo::{
 };
 use crate::scaling::AxisScaling;
 use crate::sdo::{
-    ObjectAddress, SdoAbortCode, SdoRequest, SdoResponse, SdoValue, decode_response, encode_request,
+    ObjectAddress, SdoAbortCode, SdoRequest, SdoResponse, SdoValue, SegmentData, decode_response,
+    encode_request,
 };
 use crate::sync::encode_sync;
 
 /// Most axes one [`Master`] drives (one CAN bus carries at most about 4 at 1 kHz).
 pub const MAX_AXES: usize = 8;
 /// Capacity of a [`BringUpPlan`].
-pub const MAX_BRING_UP_STEPS: usize = 40;
+pub const MAX_BRING_UP_STEPS: usize = 44;
+/// Bytes of the device name `0x1008` the master keeps (a longer name is read to its end
+/// and truncated).
+pub const MAX_DEVICE_NAME_BYTES: usize = 64;
+
+/// Identity values a configuration requires of one drive (`0x1018` sub 1..=3); `None`
+/// accepts any value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct IdentityPin {
+    /// Required vendor id `0x1018:01`.
+    pub vendor_id: Option<u32>,
+    /// Required product code `0x1018:02`.
+    pub product_code: Option<u32>,
+    /// Required revision number `0x1018:03`.
+    pub revision: Option<u32>,
+}
+
+impl IdentityPin {
+    fn expected(&self, sub: u8) -> Option<u32> {
+        match sub {
+            1 => self.vendor_id,
+            2 => self.product_code,
+            3 => self.revision,
+            _ => None,
+        }
+    }
+}
+
+/// What a drive reported in `0x1018` at bring-up; `None` for an optional sub-index the
+/// drive does not have (vendor id is mandatory).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct DriveIdentity {
+    /// `0x1018:01`.
+    pub vendor_id: Option<u32>,
+    /// `0x1018:02`.
+    pub product_code: Option<u32>,
+    /// `0x1018:03`.
+    pub revision: Option<u32>,
+}
+
+/// `vendor 0x7DC10000, product 0x00000402, revision 0x00010000` (`none` where absent).
+impl fmt::Display for DriveIdentity {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let items = [
+            ("vendor", self.vendor_id),
+            ("product", self.product_code),
+            ("revision", self.revision),
+        ];
+        for (item_idx, (name, value)) in items.iter().enumerate() {
+            if item_idx > 0 {
+                f.write_str(", ")?;
+            }
+            match value {
+                Some(value) => write!(f, "{name} 0x{value:08X}")?,
+                None => write!(f, "{name} none")?,
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The name of a `0x1018` sub-index, for messages.
+fn identity_item_name(sub: u8) -> &'static str {
+    match sub {
+        1 => "vendor id",
+        2 => "product code",
+        3 => "revision number",
+        4 => "serial number",
+        _ => "identity",
+    }
+}
 
 /// One axis: its node and its scaling (the rated torque is checked against `0x6076`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -64,12 +137,21 @@ pub struct MasterConfig {
     /// fault even within it. Missing TPDOs of a node not yet heard operational are not
     /// counted within it either (a drive may process the NMT start after the first SYNC).
     pub nmt_start_grace_ns: u64,
+    /// Bring-up window for the first TPDOs: until a node's first TPDO arrives, and at most
+    /// this long after NMT start, its missing TPDOs are not counted. CiA 301 promises no
+    /// PDO at any time after start; an Operational heartbeat does not end this window.
+    /// A node with no TPDO when it ends faults ([`AxisFault::NoTpdoAfterStart`]).
+    pub first_tpdo_window_ns: u64,
+    /// Identity each axis must report, in the order of the axes given to
+    /// [`Master::new`] (`None`: not pinned; the identity is still read and reported).
+    pub identity_pins: [Option<IdentityPin>; MAX_AXES],
 }
 
 impl MasterConfig {
     /// Defaults for a cycle period: 100 ms heartbeat with a 300 ms timeout, no velocity
     /// TPDO, 100 ms SDO timeout, 2 s to enable, fault after 2 missed TPDO cycles, 200 ms
-    /// grace for stale Pre-operational heartbeats after NMT start.
+    /// grace for stale Pre-operational heartbeats after NMT start, 1 s for the first
+    /// TPDOs, no identity pinned.
     pub fn new(cycle_period_ns: u64) -> Self {
         Self {
             cycle_period_ns,
@@ -80,6 +162,8 @@ impl MasterConfig {
             enable_timeout_ns: 2_000_000_000,
             max_missed_tpdo_cycles: 2,
             nmt_start_grace_ns: 200_000_000,
+            first_tpdo_window_ns: 1_000_000_000,
+            identity_pins: [None; MAX_AXES],
         }
     }
 }
@@ -97,6 +181,8 @@ pub enum MasterConfigError {
     InvalidCyclePeriod(u64),
     /// `max_missed_tpdo_cycles` is zero.
     ZeroMissedTpdoLimit,
+    /// An identity pin for an axis index past the axes given.
+    PinWithoutAxis(usize),
 }
 
 impl fmt::Display for MasterConfigError {
@@ -115,6 +201,9 @@ impl fmt::Display for MasterConfigError {
             }
             MasterConfigError::ZeroMissedTpdoLimit => {
                 f.write_str("max_missed_tpdo_cycles must be >= 1")
+            }
+            MasterConfigError::PinWithoutAxis(axis_idx) => {
+                write!(f, "identity pin for axis {axis_idx}, which is not configured")
             }
         }
     }
@@ -136,13 +225,41 @@ pub enum ReadCheck {
 pub enum BringUpStep {
     /// Expedited download; expects a download acknowledgement.
     Write(SdoWrite),
-    /// Upload; expects an expedited upload response that passes the check.
+    /// Upload (expedited or segmented, as the drive chooses); the value must pass the check.
     Read {
         /// Object read.
         address: ObjectAddress,
         /// Check applied to the value.
         check: ReadCheck,
     },
+    /// Upload of what the drive says about itself, kept for [`Master::identity`] and
+    /// [`Master::device_name`] and checked against the axis's [`IdentityPin`].
+    Record {
+        /// Object read.
+        address: ObjectAddress,
+        /// Which item.
+        item: RecordItem,
+    },
+}
+
+/// What a [`BringUpStep::Record`] reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RecordItem {
+    /// `0x1018:01` (mandatory in CiA 301).
+    VendorId,
+    /// `0x1018:02` (optional: absent is recorded as `None`).
+    ProductCode,
+    /// `0x1018:03` (optional).
+    Revision,
+    /// `0x1008` manufacturer device name (optional; a string, usually segmented).
+    DeviceName,
+}
+
+impl RecordItem {
+    /// Whether a drive may lack the object (abort `0x06020000` or `0x06090011`).
+    fn optional(self) -> bool {
+        !matches!(self, RecordItem::VendorId)
+    }
 }
 
 impl BringUpStep {
@@ -150,7 +267,7 @@ impl BringUpStep {
     pub fn address(&self) -> ObjectAddress {
         match *self {
             BringUpStep::Write(write) => write.address,
-            BringUpStep::Read { address, .. } => address,
+            BringUpStep::Read { address, .. } | BringUpStep::Record { address, .. } => address,
         }
     }
 
@@ -161,14 +278,16 @@ impl BringUpStep {
                 address: write.address,
                 value: write.value,
             },
-            BringUpStep::Read { address, .. } => SdoRequest::Upload { address },
+            BringUpStep::Read { address, .. } | BringUpStep::Record { address, .. } => {
+                SdoRequest::Upload { address }
+            }
         }
     }
 
     fn access(&self) -> SdoAccess {
         match self {
             BringUpStep::Write(_) => SdoAccess::Write,
-            BringUpStep::Read { .. } => SdoAccess::Read,
+            BringUpStep::Read { .. } | BringUpStep::Record { .. } => SdoAccess::Read,
         }
     }
 }
@@ -209,7 +328,8 @@ impl BringUpPlan {
     }
 }
 
-/// The bring-up for one axis: read `0x1000` (must be a CiA 402 device), write `0x1017`,
+/// The bring-up for one axis: read `0x1000` (must be a CiA 402 device), read the identity
+/// `0x1018:01..=03` and the device name `0x1008`, write `0x1017`,
 /// write `0x6060 = 10` and read back `0x6061`, read `0x6076` (must equal the configured
 /// rated torque), configure RPDO1, disable RPDO2..4, configure TPDO1, configure or
 /// disable TPDO2, disable TPDO3..4, write `0x1006`.
@@ -232,6 +352,20 @@ pub fn bring_up_plan(config: &MasterConfig, axis: &AxisConfig) -> BringUpPlan {
     plan.push(BringUpStep::Read {
         address: ObjectAddress::new(od::DEVICE_TYPE, 0),
         check: ReadCheck::LowWordEquals(od::DEVICE_PROFILE_402 as u16),
+    });
+    for (sub, item) in [
+        (1, RecordItem::VendorId),
+        (2, RecordItem::ProductCode),
+        (3, RecordItem::Revision),
+    ] {
+        plan.push(BringUpStep::Record {
+            address: ObjectAddress::new(od::IDENTITY, sub),
+            item,
+        });
+    }
+    plan.push(BringUpStep::Record {
+        address: ObjectAddress::new(od::DEVICE_NAME, 0),
+        item: RecordItem::DeviceName,
     });
     plan.push(write(
         od::PRODUCER_HEARTBEAT_TIME,
@@ -329,6 +463,28 @@ pub enum AxisFault {
         /// Value read.
         actual: u32,
     },
+    /// A segmented upload broke the protocol: wrong toggle bit, or a size other than the
+    /// one announced.
+    SdoSegmentError {
+        /// Object read.
+        address: ObjectAddress,
+        /// The abort code that names the violation (`0x05030000`, `0x06070010`).
+        code: SdoAbortCode,
+    },
+    /// The drive's identity differs from the one the configuration pins.
+    IdentityMismatch {
+        /// `0x1018:01..=03`.
+        address: ObjectAddress,
+        /// Pinned value.
+        expected: u32,
+        /// Reported value; `None` if the drive has no such sub-index.
+        actual: Option<u32>,
+    },
+    /// No TPDO arrived within [`MasterConfig::first_tpdo_window_ns`] after NMT start.
+    NoTpdoAfterStart {
+        /// The window, ms.
+        window_ms: u64,
+    },
     /// The drive did not reach Operation enabled in time.
     EnableTimeout {
         /// Last state reported.
@@ -391,6 +547,29 @@ impl fmt::Display for AxisFault {
                 f,
                 "SDO read {address} returned {actual} (0x{actual:X}), expected {expected} (0x{expected:X})"
             ),
+            AxisFault::SdoSegmentError { address, code } => {
+                write!(f, "SDO segmented read {address} failed: {code}")
+            }
+            AxisFault::IdentityMismatch {
+                address,
+                expected,
+                actual,
+            } => {
+                let item = identity_item_name(address.sub);
+                match actual {
+                    Some(actual) => write!(
+                        f,
+                        "identity {address} ({item}) is 0x{actual:08X}, expected 0x{expected:08X} (pinned)"
+                    ),
+                    None => write!(
+                        f,
+                        "identity {address} ({item}) does not exist on the drive, expected 0x{expected:08X} (pinned)"
+                    ),
+                }
+            }
+            AxisFault::NoTpdoAfterStart { window_ms } => {
+                write!(f, "no TPDO within {window_ms} ms after NMT start")
+            }
             AxisFault::EnableTimeout { state: Some(state) } => {
                 write!(f, "not operation enabled in time (state: {state})")
             }
@@ -551,6 +730,22 @@ pub enum FrameDisposition {
 struct InFlightSdo {
     step_idx: usize,
     sent_ns: u64,
+    /// A segmented upload of this step is in progress.
+    upload: Option<SegmentedUpload>,
+}
+
+/// The client side of a segmented upload.
+#[derive(Clone, Copy, Debug)]
+struct SegmentedUpload {
+    /// Toggle bit of the next segment request.
+    toggle: bool,
+    /// True when the next segment request has yet to be sent (at the next cycle).
+    request_due: bool,
+    /// Size the server announced, if it did.
+    size_bytes: Option<u32>,
+    /// Bytes received (all of them, also past the buffer).
+    n_received: u32,
+    buffer: [u8; MAX_DEVICE_NAME_BYTES],
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -568,6 +763,13 @@ struct AxisRuntime {
     /// The node reported Operational (heartbeat or PDO) since NMT start: the start grace
     /// for stale Pre-operational heartbeats is over for it.
     operational_seen: bool,
+    /// A TPDO of the node arrived since NMT start: missing TPDOs count from now on.
+    tpdo_seen: bool,
+    identity_pin: Option<IdentityPin>,
+    identity: DriveIdentity,
+    device_name: [u8; MAX_DEVICE_NAME_BYTES],
+    /// `None`: the drive has no `0x1008` (or it was not read yet).
+    device_name_len: Option<usize>,
 }
 
 impl AxisRuntime {
@@ -611,6 +813,10 @@ impl Master {
         if config.max_missed_tpdo_cycles == 0 {
             return Err(MasterConfigError::ZeroMissedTpdoLimit);
         }
+        if let Some(axis_idx) = (axes.len()..MAX_AXES).find(|&i| config.identity_pins[i].is_some())
+        {
+            return Err(MasterConfigError::PinWithoutAxis(axis_idx));
+        }
         let mut runtimes = [None; MAX_AXES];
         for (axis_idx, axis) in axes.iter().enumerate() {
             if axes[..axis_idx].iter().any(|other| other.node == axis.node) {
@@ -628,6 +834,11 @@ impl Master {
                 last_heartbeat_ns: 0,
                 controlword: 0,
                 operational_seen: false,
+                tpdo_seen: false,
+                identity_pin: config.identity_pins[axis_idx],
+                identity: DriveIdentity::default(),
+                device_name: [0; MAX_DEVICE_NAME_BYTES],
+                device_name_len: None,
             });
         }
         Ok(Self {
@@ -667,6 +878,16 @@ impl Master {
     /// Frames for our nodes that failed to decode.
     pub fn malformed_frames(&self) -> u64 {
         self.n_malformed_frames
+    }
+    /// The identity axis `axis_idx` reported in `0x1018` (filled during bring-up).
+    pub fn identity(&self, axis_idx: usize) -> Option<DriveIdentity> {
+        Some(self.axes.get(axis_idx)?.as_ref()?.identity)
+    }
+    /// The device name `0x1008` of axis `axis_idx` (at most [`MAX_DEVICE_NAME_BYTES`]),
+    /// or `None` if the drive has none or it was not read yet.
+    pub fn device_name(&self, axis_idx: usize) -> Option<&[u8]> {
+        let axis = self.axes.get(axis_idx)?.as_ref()?;
+        Some(&axis.device_name[..axis.device_name_len?])
     }
     /// Index of the bring-up step each axis is at (for progress reports).
     pub fn bring_up_progress(&self, axis_idx: usize) -> Option<(usize, usize)> {
@@ -751,6 +972,22 @@ impl Master {
                     );
                     return Ok(());
                 }
+                if let Some(upload) = in_flight.upload.filter(|upload| upload.request_due) {
+                    let request = SdoRequest::UploadSegment {
+                        toggle: upload.toggle,
+                    };
+                    out.push_frame(encode_request(axis.config.node, &request))?;
+                    if let Some(axis) = self.axes[axis_idx].as_mut() {
+                        axis.in_flight = Some(InFlightSdo {
+                            sent_ns: now_ns,
+                            upload: Some(SegmentedUpload {
+                                request_due: false,
+                                ..upload
+                            }),
+                            ..in_flight
+                        });
+                    }
+                }
                 continue;
             }
             if let Some(step) = axis.plan.steps().get(axis.next_step_idx) {
@@ -759,6 +996,7 @@ impl Master {
                     axis.in_flight = Some(InFlightSdo {
                         step_idx: axis.next_step_idx,
                         sent_ns: now_ns,
+                        upload: None,
                     });
                 }
             }
@@ -772,6 +1010,7 @@ impl Master {
                 axis.last_heartbeat_ns = now_ns;
                 axis.controlword = DriveCommand::DisableVoltage.controlword();
                 axis.operational_seen = false;
+                axis.tpdo_seen = false;
             }
             self.phase = MasterPhase::Enabling;
             self.enable_started_ns = now_ns;
@@ -899,6 +1138,7 @@ impl Master {
                     if let Some(axis) = self.axes[axis_idx].as_mut() {
                         axis.tpdo1 = Some(tpdo);
                         axis.operational_seen = true;
+                        axis.tpdo_seen = true;
                     }
                     FrameDisposition::Consumed
                 }
@@ -909,6 +1149,7 @@ impl Master {
                     Ok((_, tpdo)) => {
                         if let Some(axis) = self.axes[axis_idx].as_mut() {
                             axis.tpdo2 = Some(tpdo);
+                            axis.tpdo_seen = true;
                         }
                         FrameDisposition::Consumed
                     }
@@ -943,38 +1184,71 @@ impl Master {
         let step = axis.plan.steps()[in_flight.step_idx];
         let (access, address) = (step.access(), step.address());
         let node = axis.config.node;
-        if response.address() != address {
-            // A late answer to an earlier request: not ours to act on.
-            return FrameDisposition::Ignored;
-        }
-        let outcome = match (step, response) {
-            (_, SdoResponse::Abort { code, .. }) => Err(AxisFault::SdoAborted {
-                access,
-                address,
-                code,
-            }),
-            (BringUpStep::Write(_), SdoResponse::DownloadAck { .. }) => Ok(()),
-            (BringUpStep::Read { check, .. }, SdoResponse::Upload { value, .. }) => {
-                let actual = value.raw();
-                match check {
-                    ReadCheck::Equals(expected) if actual != expected => {
-                        Err(AxisFault::UnexpectedValue {
-                            address,
-                            expected,
-                            actual,
-                        })
-                    }
-                    ReadCheck::LowWordEquals(expected)
-                        if actual & 0xFFFF != u32::from(expected) =>
-                    {
-                        Err(AxisFault::UnexpectedValue {
-                            address,
-                            expected: u32::from(expected),
-                            actual,
-                        })
-                    }
-                    _ => Ok(()),
+        let outcome = match (in_flight.upload, step, response) {
+            (
+                Some(upload),
+                _,
+                SdoResponse::UploadSegment {
+                    toggle, data, last, ..
+                },
+            ) if !upload.request_due => {
+                match self.on_upload_segment(axis_idx, step, upload, toggle, data, last) {
+                    Some(outcome) => outcome,
+                    // More segments to come: the next request goes out at the next cycle.
+                    None => return FrameDisposition::Consumed,
                 }
+            }
+            (_, _, SdoResponse::UploadSegment { .. } | SdoResponse::DownloadSegmentAck { .. }) => {
+                // A segment nobody asked for (a late answer to an aborted transfer).
+                return FrameDisposition::Ignored;
+            }
+            _ if response.address() != Some(address) => {
+                // A late answer to an earlier request: not ours to act on.
+                return FrameDisposition::Ignored;
+            }
+            (_, _, SdoResponse::Abort { code, .. }) => match step {
+                BringUpStep::Record { item, .. }
+                    if item.optional()
+                        && matches!(
+                            code,
+                            SdoAbortCode::ObjectDoesNotExist | SdoAbortCode::SubIndexDoesNotExist
+                        ) =>
+                {
+                    self.record(axis_idx, step, None)
+                }
+                _ => Err(AxisFault::SdoAborted {
+                    access,
+                    address,
+                    code,
+                }),
+            },
+            (_, BringUpStep::Write(_), SdoResponse::DownloadAck { .. }) => Ok(()),
+            (
+                _,
+                BringUpStep::Read { .. } | BringUpStep::Record { .. },
+                SdoResponse::Upload { value, .. },
+            ) => {
+                let bytes = value.to_le_bytes();
+                self.finish_read(axis_idx, step, &bytes[..usize::from(value.size_bytes())])
+            }
+            (
+                _,
+                BringUpStep::Read { .. } | BringUpStep::Record { .. },
+                SdoResponse::SegmentedUpload { size_bytes, .. },
+            ) => {
+                if let Some(axis) = self.axes[axis_idx].as_mut() {
+                    axis.in_flight = Some(InFlightSdo {
+                        upload: Some(SegmentedUpload {
+                            toggle: false,
+                            request_due: true,
+                            size_bytes,
+                            n_received: 0,
+                            buffer: [0; MAX_DEVICE_NAME_BYTES],
+                        }),
+                        ..in_flight
+                    });
+                }
+                return FrameDisposition::Consumed;
             }
             _ => Err(AxisFault::SdoUnexpectedResponse { access, address }),
         };
@@ -988,6 +1262,135 @@ impl Master {
             self.raise(node, fault);
         }
         FrameDisposition::Consumed
+    }
+
+    /// One upload segment: `None` while more are due, else the step's outcome.
+    fn on_upload_segment(
+        &mut self,
+        axis_idx: usize,
+        step: BringUpStep,
+        mut upload: SegmentedUpload,
+        toggle: bool,
+        data: SegmentData,
+        last: bool,
+    ) -> Option<Result<(), AxisFault>> {
+        let address = step.address();
+        if toggle != upload.toggle {
+            return Some(Err(AxisFault::SdoSegmentError {
+                address,
+                code: SdoAbortCode::ToggleBitNotAlternated,
+            }));
+        }
+        for &byte in data.as_slice() {
+            if let Some(slot) = upload.buffer.get_mut(upload.n_received as usize) {
+                *slot = byte;
+            }
+            upload.n_received = upload.n_received.saturating_add(1);
+        }
+        if !last {
+            upload.toggle = !upload.toggle;
+            upload.request_due = true;
+            if let Some(axis) = self.axes[axis_idx].as_mut()
+                && let Some(in_flight) = axis.in_flight.as_mut()
+            {
+                in_flight.upload = Some(upload);
+            }
+            return None;
+        }
+        if upload.size_bytes.is_some_and(|n| n != upload.n_received) {
+            return Some(Err(AxisFault::SdoSegmentError {
+                address,
+                code: SdoAbortCode::LengthMismatch,
+            }));
+        }
+        let n_kept = (upload.n_received as usize).min(MAX_DEVICE_NAME_BYTES);
+        Some(self.finish_read(axis_idx, step, &upload.buffer[..n_kept]))
+    }
+
+    /// A completed upload (expedited or segmented): check or record the bytes.
+    fn finish_read(
+        &mut self,
+        axis_idx: usize,
+        step: BringUpStep,
+        bytes: &[u8],
+    ) -> Result<(), AxisFault> {
+        let address = step.address();
+        if let BringUpStep::Record {
+            item: RecordItem::DeviceName,
+            ..
+        } = step
+        {
+            if let Some(axis) = self.axes[axis_idx].as_mut() {
+                let n_bytes = bytes.len().min(MAX_DEVICE_NAME_BYTES);
+                axis.device_name[..n_bytes].copy_from_slice(&bytes[..n_bytes]);
+                axis.device_name_len = Some(n_bytes);
+            }
+            return Ok(());
+        }
+        // Numbers: 1..=4 bytes, little-endian, whether expedited or segmented.
+        if bytes.is_empty() || bytes.len() > 4 {
+            return Err(AxisFault::SdoUnexpectedResponse {
+                access: SdoAccess::Read,
+                address,
+            });
+        }
+        let mut raw = [0u8; 4];
+        raw[..bytes.len()].copy_from_slice(bytes);
+        let actual = u32::from_le_bytes(raw);
+        match step {
+            BringUpStep::Read { check, .. } => match check {
+                ReadCheck::Equals(expected) if actual != expected => {
+                    Err(AxisFault::UnexpectedValue {
+                        address,
+                        expected,
+                        actual,
+                    })
+                }
+                ReadCheck::LowWordEquals(expected) if actual & 0xFFFF != u32::from(expected) => {
+                    Err(AxisFault::UnexpectedValue {
+                        address,
+                        expected: u32::from(expected),
+                        actual,
+                    })
+                }
+                _ => Ok(()),
+            },
+            BringUpStep::Record { .. } => self.record(axis_idx, step, Some(actual)),
+            BringUpStep::Write(_) => Err(AxisFault::SdoUnexpectedResponse {
+                access: SdoAccess::Write,
+                address,
+            }),
+        }
+    }
+
+    /// Keeps an identity value (`None`: the drive has no such sub-index; a device name
+    /// that does not exist stays `None`) and checks it against the axis's pin.
+    fn record(
+        &mut self,
+        axis_idx: usize,
+        step: BringUpStep,
+        value: Option<u32>,
+    ) -> Result<(), AxisFault> {
+        let BringUpStep::Record { address, item } = step else {
+            return Ok(());
+        };
+        let Some(axis) = self.axes[axis_idx].as_mut() else {
+            return Ok(());
+        };
+        match item {
+            RecordItem::VendorId => axis.identity.vendor_id = value,
+            RecordItem::ProductCode => axis.identity.product_code = value,
+            RecordItem::Revision => axis.identity.revision = value,
+            RecordItem::DeviceName => return Ok(()),
+        }
+        match axis.identity_pin.and_then(|pin| pin.expected(address.sub)) {
+            Some(expected) if value != Some(expected) => Err(AxisFault::IdentityMismatch {
+                address,
+                expected,
+                actual: value,
+            }),
+            _ => Ok(()),
+        }
     }
 
     /// End of the receive window: updates feedback and freshness from the TPDOs received
@@ -1043,9 +1446,18 @@ impl Master {
                         }
                     }
                 }
-            } else if self.in_start_grace(axis_idx, now_ns) {
+            } else if !axis.tpdo_seen
+                && now_ns.saturating_sub(self.enable_started_ns) <= self.config.first_tpdo_window_ns
+            {
                 // Right after NMT start a drive may not have processed the start before the
-                // first SYNCs: not a miss until it was heard operational or the grace ended.
+                // first SYNCs, or may take a few cycles to produce PDOs (CiA 301 does not say
+                // when): not a miss until its first TPDO or the end of the window.
+            } else if !axis.tpdo_seen
+                && matches!(self.phase, MasterPhase::Enabling | MasterPhase::Operational)
+            {
+                fault = Some(AxisFault::NoTpdoAfterStart {
+                    window_ms: self.config.first_tpdo_window_ns / 1_000_000,
+                });
             } else {
                 feedback.missed_cycles = feedback.missed_cycles.saturating_add(1);
                 if feedback.missed_cycles >= self.config.max_missed_tpdo_cycles

@@ -915,7 +915,7 @@ mod tests {
         };
         assert_eq!(
             encode_response(node(5), &first).to_string(),
-            "585#007464636D696D2064"
+            "585#00746463696D2064"
         );
         // Segment 2: toggle 1, 3 bytes (n = 4), last: 0x10 | 4 << 1 | 1 = 0x19, padding zero.
         let last = SdoResponse::UploadSegment {
