@@ -323,7 +323,11 @@ impl DriveEmulator {
     /// changes (as CANopenNode devices do), not only when the producer time elapses; with
     /// `first_tpdo_delay_syncs = n` it sends no TPDO for the first `n` SYNCs after NMT
     /// start (CiA 301 promises no PDO at a given time after start).
-    pub fn set_start_behaviour(&mut self, heartbeat_on_state_change: bool, first_tpdo_delay_syncs: u32) {
+    pub fn set_start_behaviour(
+        &mut self,
+        heartbeat_on_state_change: bool,
+        first_tpdo_delay_syncs: u32,
+    ) {
         self.heartbeat_on_state_change = heartbeat_on_state_change;
         self.first_tpdo_delay_syncs = first_tpdo_delay_syncs;
     }
@@ -964,9 +968,7 @@ impl DriveEmulator {
             od::ERROR_REGISTER => only_sub0(SdoValue::u8(self.error_register)),
             od::COMM_CYCLE_PERIOD => only_sub0(SdoValue::u32(self.comm_cycle_period_us)),
             // Strings are served by segmented upload; no 4-byte view of them exists.
-            od::DEVICE_NAME | od::SOFTWARE_VERSION if sub == 0 => {
-                Err(SdoAbortCode::LengthTooHigh)
-            }
+            od::DEVICE_NAME | od::SOFTWARE_VERSION if sub == 0 => Err(SdoAbortCode::LengthTooHigh),
             od::DEVICE_NAME | od::SOFTWARE_VERSION => Err(SdoAbortCode::SubIndexDoesNotExist),
             od::PRODUCER_HEARTBEAT_TIME => only_sub0(SdoValue::u16(self.heartbeat_time_ms)),
             od::IDENTITY => match sub {
@@ -1449,7 +1451,11 @@ mod tests {
     }
 
     fn upload(emu: &mut DriveEmulator, index: u16, sub: u8) -> Vec<String> {
-        send(emu, upload_request(node(), ObjectAddress::new(index, sub)), 0)
+        send(
+            emu,
+            upload_request(node(), ObjectAddress::new(index, sub)),
+            0,
+        )
     }
 
     fn request(emu: &mut DriveEmulator, request: SdoRequest) -> Vec<String> {

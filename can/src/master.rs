@@ -203,7 +203,10 @@ impl fmt::Display for MasterConfigError {
                 f.write_str("max_missed_tpdo_cycles must be >= 1")
             }
             MasterConfigError::PinWithoutAxis(axis_idx) => {
-                write!(f, "identity pin for axis {axis_idx}, which is not configured")
+                write!(
+                    f,
+                    "identity pin for axis {axis_idx}, which is not configured"
+                )
             }
         }
     }

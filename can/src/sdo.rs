@@ -888,7 +888,10 @@ mod tests {
     fn segmented_upload_golden_frames_match_cia_301() {
         let name = ObjectAddress::new(0x1008, 0);
         // Initiate upload of 0x1008 (device name), node 5.
-        assert_eq!(upload_request(node(5), name).to_string(), "605#4008100000000000");
+        assert_eq!(
+            upload_request(node(5), name).to_string(),
+            "605#4008100000000000"
+        );
         // The server announces a segmented upload of 10 bytes: command 0x41 (e = 0, s = 1).
         let initiate = SdoResponse::SegmentedUpload {
             address: name,
@@ -971,7 +974,10 @@ mod tests {
             "605#0B64000000000000"
         );
         // Segment acknowledgements: 0x20 (toggle 0), 0x30 (toggle 1).
-        for (toggle, text) in [(false, "585#2000000000000000"), (true, "585#3000000000000000")] {
+        for (toggle, text) in [
+            (false, "585#2000000000000000"),
+            (true, "585#3000000000000000"),
+        ] {
             let ack = SdoResponse::DownloadSegmentAck { toggle };
             assert_eq!(encode_response(node(5), &ack).to_string(), text);
             assert_eq!(
@@ -985,7 +991,10 @@ mod tests {
                 Ok((node(5), request))
             );
         }
-        assert_eq!(SdoResponse::DownloadSegmentAck { toggle: true }.address(), None);
+        assert_eq!(
+            SdoResponse::DownloadSegmentAck { toggle: true }.address(),
+            None
+        );
     }
 
     #[test]

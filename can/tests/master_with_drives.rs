@@ -11,6 +11,7 @@ use tdcim_can::master::{
 };
 use tdcim_can::pdo::CstRpdo1;
 use tdcim_can::scaling::AxisScaling;
+use tdcim_can::sdo::ObjectAddress;
 use tdcim_can::sim_bus::{FaultRule, InProcessBus, Sender};
 use tdcim_can::{CanFrame, NodeId};
 
@@ -95,9 +96,9 @@ fn two_drives_power_on_to_operation_enabled() {
             scaling: scaling(),
         },
     );
-    // One SDO per cycle, NMT start + 4 enable cycles.
+    // One SDO per cycle, 4 segments of the device name, NMT start + 4 enable cycles.
     assert!(
-        n_cycles as usize <= plan.steps().len() + 6,
+        n_cycles as usize <= plan.steps().len() + 4 + 6,
         "{n_cycles} cycles"
     );
     for drive in &bus.drives {
@@ -119,7 +120,15 @@ fn two_drives_power_on_to_operation_enabled() {
         .map(|(_, _, frame)| frame.to_string())
         .collect();
     let mut expected = vec!["000#8001".to_string()];
-    expected.extend(plan.request_frames(node(1)).map(|f| f.to_string()));
+    for frame in plan.request_frames(node(1)) {
+        expected.push(frame.to_string());
+        if frame.to_string() == "601#4008100000000000" {
+            // The 28-byte device name comes in 4 segments, toggle 0, 1, 0, 1.
+            for toggle in ["60", "70", "60", "70"] {
+                expected.push(format!("601#{toggle}00000000000000"));
+            }
+        }
+    }
     expected.push("000#0101".to_string());
     assert_eq!(&master_to_node1[..expected.len()], &expected[..]);
     assert!(expected.contains(&"601#2F6060000A000000".to_string()));
@@ -281,15 +290,27 @@ fn unrelated_frames_are_ignored_and_counted() {
 #[test]
 fn sdo_abort_during_bring_up_names_node_object_and_code() {
     let mut bus = bus();
-    // Run until node 2's next request is the 0x6060 write (step 2), then corrupt its value
-    // 10 → 9 on the wire: the emulated drive supports CST only and aborts.
-    for _ in 0..20 {
-        if bus.master.bring_up_progress(1).unwrap().0 == 2 {
+    // Run until node 2's next request is the 0x6060 write, then corrupt its value 10 → 9
+    // on the wire: the emulated drive supports CST only and aborts.
+    let plan = bring_up_plan(
+        &MasterConfig::new(CYCLE_NS),
+        &AxisConfig {
+            node: node(2),
+            scaling: scaling(),
+        },
+    );
+    let write_idx = plan
+        .steps()
+        .iter()
+        .position(|step| step.address() == ObjectAddress::new(0x6060, 0))
+        .unwrap();
+    for _ in 0..30 {
+        if bus.master.bring_up_progress(1).unwrap().0 == write_idx {
             break;
         }
         bus.run_cycle(&[0.0, 0.0]);
     }
-    assert_eq!(bus.master.bring_up_progress(1).unwrap().0, 2);
+    assert_eq!(bus.master.bring_up_progress(1).unwrap().0, write_idx);
     bus.set_rule(
         0x602,
         FaultRule::Corrupt {
