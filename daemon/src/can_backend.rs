@@ -36,8 +36,8 @@ use tdcim_can::busload::{BusLoad, BusLoadInput, DEFAULT_LOAD_BUDGET};
 use tdcim_can::cia402::DriveState;
 use tdcim_can::frame::{Cob, FrameBuffer};
 use tdcim_can::master::{
-    AxisConfig, AxisFault, FrameDisposition, MAX_AXES, Master, MasterConfig, MasterFault,
-    MasterPhase,
+    AxisConfig, AxisFault, FrameDisposition, IdentityPin, MAX_AXES, Master, MasterConfig,
+    MasterFault, MasterPhase,
 };
 use tdcim_can::scaling::AxisScaling;
 use tdcim_can::{CanFrame, NodeId};
@@ -82,6 +82,22 @@ pub struct CanAxisSection {
     pub gear_ratio: f64,
     /// Motor rated torque `0x6076`, mNm (read back from the drive and compared).
     pub rated_torque_mnm: u32,
+    /// `identity = { vendor_id = 0x…, product_code = 0x…, revision = 0x… }`: the identity
+    /// `0x1018` the drive must report (each key optional); a mismatch fails the bring-up.
+    #[serde(default)]
+    pub identity: Option<CanIdentityPin>,
+}
+
+/// The `identity` pin of one `[[backend.axes]]` entry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CanIdentityPin {
+    /// Required vendor id `0x1018:01`.
+    pub vendor_id: Option<u32>,
+    /// Required product code `0x1018:02`.
+    pub product_code: Option<u32>,
+    /// Required revision number `0x1018:03`.
+    pub revision: Option<u32>,
 }
 
 /// Default `backend.interface`.
@@ -172,7 +188,15 @@ impl CanSettings {
             );
         }
         let mut axes = Vec::with_capacity(n_joints);
+        let mut identity_pins = [None; MAX_AXES];
         for (idx, (&raw, axis)) in backend.nodes.iter().zip(&backend.axes).enumerate() {
+            if let Some(pin) = axis.identity {
+                identity_pins[idx] = Some(IdentityPin {
+                    vendor_id: pin.vendor_id,
+                    product_code: pin.product_code,
+                    revision: pin.revision,
+                });
+            }
             let node = match NodeId::new(raw) {
                 Ok(node) => node,
                 Err(error) => return fail(&format!("backend.nodes[{idx}]"), error.to_string()),
@@ -220,6 +244,7 @@ impl CanSettings {
         master.heartbeat_timeout_ns = u64::from(backend.heartbeat_timeout_ms) * 1_000_000;
         master.sdo_timeout_ns = u64::from(backend.sdo_timeout_ms).max(1) * 1_000_000;
         master.enable_timeout_ns = u64::from(backend.enable_timeout_ms).max(1) * 1_000_000;
+        master.identity_pins = identity_pins;
         if let Err(error) = Master::new(master, &axes) {
             return fail("backend", error.to_string());
         }
@@ -669,6 +694,7 @@ impl CanBackend {
             if phase == MasterPhase::Operational && self.master.fault().is_none() {
                 // Operation enabled everywhere; the RT loop carries on from the next SYNC.
                 self.end_cycle_at(sys::monotonic_ns());
+                self.log_identities();
                 return Ok(());
             }
             let window_end_ns = now_ns + self.receive_window_ns.max(100_000).min(period_ns);
@@ -686,6 +712,22 @@ impl CanBackend {
             } else {
                 deadline_ns = now_ns;
             }
+        }
+    }
+
+    /// Logs what each drive said about itself at bring-up: `0x1018` and `0x1008`.
+    fn log_identities(&self) {
+        for axis_idx in 0..self.n_axes {
+            let (Some(node), Some(identity)) =
+                (self.node_of(axis_idx), self.master.identity(axis_idx))
+            else {
+                continue;
+            };
+            let name = match self.master.device_name(axis_idx) {
+                Some(bytes) => format!("{:?}", String::from_utf8_lossy(bytes)),
+                None => "none".to_string(),
+            };
+            tracing::info!("CAN node {node} (axis {axis_idx}): {identity}, device name {name}");
         }
     }
 
@@ -1009,6 +1051,11 @@ impl CanBackend {
             AxisFault::TpdoMissing { missed_cycles } => BackendFault::PdoMissing {
                 joint,
                 cycles: missed_cycles,
+            },
+            AxisFault::NoTpdoAfterStart { window_ms } => BackendFault::PdoMissing {
+                joint,
+                cycles: u32::try_from(window_ms * 1_000_000 / self.period_ns.max(1))
+                    .unwrap_or(u32::MAX),
             },
             AxisFault::NmtStateChanged { state } => BackendFault::NmtState {
                 joint,

@@ -833,6 +833,38 @@ mbar = 0.0058
     }
 
     #[test]
+    fn can_identity_pin_reaches_the_master_and_bad_keys_are_named() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/paper-scara-can.toml");
+        let shipped = std::fs::read_to_string(&path).unwrap();
+        let pinned = shipped.replacen(
+            "rated_torque_mnm = 3000\n",
+            "rated_torque_mnm = 3000\nidentity = { vendor_id = 0x7DC10000, revision = 0x10000 }\n",
+            1,
+        );
+        let config = parse(&pinned).unwrap();
+        let settings = crate::can_backend::CanSettings::from_config(&config).unwrap();
+        assert_eq!(
+            settings.master.identity_pins[..2],
+            [
+                Some(tdcim_can::master::IdentityPin {
+                    vendor_id: Some(0x7DC1_0000),
+                    product_code: None,
+                    revision: Some(0x1_0000),
+                }),
+                None
+            ]
+        );
+        let typo = shipped.replacen(
+            "rated_torque_mnm = 3000\n",
+            "rated_torque_mnm = 3000\nidentity = { vendor = 1 }\n",
+            1,
+        );
+        let message = parse(&typo).unwrap_err().to_string();
+        assert!(message.contains("unknown field `vendor`"), "{message}");
+        assert!(message.contains("vendor_id"), "{message}");
+    }
+
+    #[test]
     fn shipped_examples_load() {
         for name in [
             "paper-scara.toml",
