@@ -21,6 +21,8 @@ VM_SMP=${VM_SMP:-2}
 VM_MARKER=VM-EXIT
 
 # Modules loaded in the initramfs, in this order (paths under lib/modules/<kver>/kernel/).
+# can-bcm: the broadcast manager, which standard user-space CAN tools (python-can's
+# cyclic send, bcmserver) open; init.sh fails the VM if any insmod fails.
 VM_MODULES=(
     drivers/virtio/virtio.ko
     drivers/virtio/virtio_ring.ko
@@ -34,6 +36,7 @@ VM_MODULES=(
     fs/9p/9p.ko
     net/can/can.ko
     net/can/can-raw.ko
+    net/can/can-bcm.ko
     drivers/net/can/dev/can-dev.ko
     drivers/net/can/vcan.ko
     net/can/can-gw.ko
