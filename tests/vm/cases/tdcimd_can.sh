@@ -162,6 +162,9 @@ case_extra_tdcimd_power_on() {
     # Operation enabled in both drives' TPDO1 (statusword 0x0237, then position and torque).
     can_has '^181#3702[0-9A-F]{12}$' || { echo "    no OE TPDO1 from node 1"; ok=1; }
     can_has '^182#3702[0-9A-F]{12}$' || { echo "    no OE TPDO1 from node 2"; ok=1; }
+    # The identity 0x1018 and the device name 0x1008 (segmented upload) are logged.
+    grep -qF 'CAN node 2 (axis 1): vendor 0x7DC10000, product 0x00000402, revision 0x00010000, device name "tdcim emulated CiA 402 drive"' \
+        "$daemon_log" || { echo "    no identity line for node 2 in the log"; ok=1; }
     local start
     start=$(n_lines_can)
     can_stop
