@@ -678,14 +678,13 @@ impl DaemonConfig {
         Nanos(1_000_000_000 / u64::from(self.cycle.rate_hz.max(1)))
     }
 
-    /// The actuation delay the controller pairs: `controller.actuation_delay_cycles`, else the
-    /// backend's (synchronous RPDOs act one SYNC after the command: 1 on CAN; 0 on iceoryx2).
+    /// The actuation delay the controller pairs: `controller.actuation_delay_cycles`, else 0 on
+    /// every backend. Not 1 on CAN yet: it fixed TDCIM over the socketpair at 1 kHz, but in the
+    /// vcan VM at 25 Hz TDC got worse with it (5.9 deg and a following-error fault against
+    /// 3.6 deg), and until the drive-chain model (issue 13) explains both, a robot daemon
+    /// does not change its control law by default on a guess.
     pub fn actuation_delay_cycles(&self) -> u8 {
-        match (self.controller.actuation_delay_cycles, self.backend.kind) {
-            (Some(cycles), _) => cycles,
-            (None, BackendKind::Can) => 1,
-            (None, BackendKind::Iceoryx2) => 0,
-        }
+        self.controller.actuation_delay_cycles.unwrap_or(0)
     }
 
     /// The controller configuration this file describes (gap threshold: 50 periods).
