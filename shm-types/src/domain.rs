@@ -23,6 +23,19 @@ pub fn setup_domain() -> Result<Option<PathBuf>, String> {
         Some(value) if !value.is_empty() => (PathBuf::from(value), true),
         _ => (PathBuf::from(DEFAULT_DOMAIN_CONFIG), false),
     };
+    // Not `path.exists()`: it is false for a file this user may not reach, and a user outside
+    // group tdcim (`/etc/tdcim` is root:tdcim 0750) then fell back to iceoryx2's defaults and was
+    // told that no tdcimd serves while one did.
+    match std::fs::metadata(&path) {
+        Err(error) if error.kind() == std::io::ErrorKind::PermissionDenied => {
+            return Err(std::format!(
+                "{}: permission denied: join group tdcim (sudo usermod -aG tdcim $USER, then \
+                 log in again)",
+                path.display()
+            ));
+        }
+        _ => {}
+    }
     if !path.exists() {
         return if required {
             Err(std::format!(
