@@ -2,6 +2,7 @@
 //! steps at 12 joints (both TDCIM forms, with the low-pass on).
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use tdcim_control::{
@@ -13,10 +14,22 @@ struct CountingAllocator;
 
 static N_ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Set on the measuring thread only: the test harness's own threads allocate whenever they
+    /// like (1 run in 10 counted 4 of theirs), and they are not `step()`.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    if COUNTING.try_with(Cell::get).unwrap_or(false) {
+        N_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 // SAFETY: forwards every call unchanged to the system allocator; only counts.
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        N_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -25,7 +38,7 @@ unsafe impl GlobalAlloc for CountingAllocator {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        N_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: same contract as the caller's.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -46,6 +59,7 @@ fn run(form: TdcimForm, accel_source: AccelSource) -> usize {
     let mut input = StepInput::ZERO;
     let mut output = StepOutput::ZERO;
     let before = N_ALLOCATIONS.load(Ordering::Relaxed);
+    COUNTING.with(|counting| counting.set(true));
     for step_idx in 0..10_000u64 {
         let t_s = step_idx as f64 * 1e-3;
         input.now = Nanos(step_idx * 1_000_000);
@@ -57,6 +71,7 @@ fn run(form: TdcimForm, accel_source: AccelSource) -> usize {
         }
         std::hint::black_box(controller.step(&input, &mut output));
     }
+    COUNTING.with(|counting| counting.set(false));
     N_ALLOCATIONS.load(Ordering::Relaxed) - before
 }
 
