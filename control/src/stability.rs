@@ -25,7 +25,7 @@ pub struct WorkspaceGrid {
 
 impl WorkspaceGrid {
     /// Visits every grid point.
-    fn for_each(&self, mut visit: impl FnMut(&[f64])) {
+    pub fn for_each(&self, mut visit: impl FnMut(&[f64])) {
         let n_joints = self.lower_rad.len();
         let points = self.points_per_joint.max(1);
         let mut index = vec![0usize; n_joints];
@@ -293,6 +293,120 @@ pub fn check_rate_bounds(config: &crate::ControllerConfig) -> Result<(), RateBou
     Ok(())
 }
 
+/// A decoupled (diagonal) plant of which only the range of each joint's inertia over the
+/// workspace is known (a datasheet's rotor inertia times gear ratio squared plus the links, or
+/// `tdcim-plant-sim inertia`): joint `j` sees `M_jj = min_j + q_j (max_j - min_j)` for
+/// `q_j` in `[0, 1]` ([`DiagonalInertiaRange::grid`] spans exactly that), no coupling.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DiagonalInertiaRange {
+    /// `[min, max]` per joint, kg m^2.
+    pub ranges_kg_m2: Vec<[f64; 2]>,
+}
+
+impl DiagonalInertiaRange {
+    /// The grid over the ranges' parameter (`q_j` from 0, the smallest inertia, to 1, the
+    /// largest), `points_per_joint` samples each.
+    pub fn grid(&self, points_per_joint: usize) -> WorkspaceGrid {
+        let n_joints = self.ranges_kg_m2.len();
+        WorkspaceGrid {
+            lower_rad: vec![0.0; n_joints],
+            upper_rad: vec![1.0; n_joints],
+            points_per_joint,
+        }
+    }
+}
+
+impl InertiaModel for DiagonalInertiaRange {
+    fn n_joints(&self) -> usize {
+        self.ranges_kg_m2.len()
+    }
+
+    fn mass_matrix(&self, q_rad: &[f64], mass_out: &mut [f64]) {
+        let n_joints = self.ranges_kg_m2.len();
+        mass_out.fill(0.0);
+        for (joint_idx, [min, max]) in self.ranges_kg_m2.iter().copied().enumerate() {
+            let fraction = q_rad.get(joint_idx).copied().unwrap_or(0.0);
+            if let Some(entry) = mass_out.get_mut(joint_idx * n_joints + joint_idx) {
+                *entry = min + fraction * (max - min);
+            }
+        }
+    }
+}
+
+/// `max over M in [min, max] of |1 - Mbar / M|`, the worst `|| I - M^-1 Mbar ||_2` of one
+/// decoupled joint whose inertia lies anywhere in the range (closed form: `1 - Mbar / M` is
+/// monotone in `M`, so the worst case is at an end). `< 1` iff `0 < Mbar < 2 min`. NaN in,
+/// infinity out.
+pub fn diagonal_range_norm(mbar: f64, range_kg_m2: [f64; 2]) -> f64 {
+    let [min, max] = range_kg_m2;
+    let norm = (1.0 - mbar / min).abs().max((1.0 - mbar / max).abs());
+    if norm.is_nan() { f64::INFINITY } else { norm }
+}
+
+/// A joint's `Mbar` breaks `|| I - M^-1 Mbar ||_2 < 1` for some inertia in its configured
+/// range (see [`check_inertia_ranges`]). `Display` gives the number, the norm and the bound.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InertiaBoundError {
+    /// Joint index.
+    pub joint_idx: usize,
+    /// The joint's `Mbar` (kg m^2).
+    pub mbar: f64,
+    /// The joint's inertia range `[min, max]` (kg m^2).
+    pub range_kg_m2: [f64; 2],
+    /// The worst norm over the range.
+    pub norm: f64,
+}
+
+impl core::fmt::Display for InertiaBoundError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let [min, max] = self.range_kg_m2;
+        write!(
+            f,
+            "mbar {} with inertia_kg_m2 [{min}, {max}]: || I - M^-1 Mbar ||_2 = {:.4} is not \
+             below 1 (the time-delay estimate is not stable for every inertia in the range; \
+             bound 0 < mbar < {} = 2 x the smallest inertia)",
+            self.mbar,
+            self.norm,
+            2.0 * min
+        )
+    }
+}
+
+impl core::error::Error for InertiaBoundError {}
+
+/// The TDC condition `|| I - M^-1 Mbar ||_2 < 1` for a decoupled plant with per-joint inertia
+/// ranges (`ranges[j]`, `None`: the joint is not checked): every joint's
+/// [`diagonal_range_norm`] must be below 1, i.e. `0 < Mbar_j < 2 min_j`. PD has no delay
+/// estimate and is not checked. Coupling (off-diagonal inertia) is outside this model: it is
+/// what [`worst_case`] over a full [`InertiaModel`] checks (`tdcim-plant-sim tune`).
+pub fn check_inertia_ranges(
+    config: &crate::ControllerConfig,
+    ranges_kg_m2: &[Option<[f64; 2]>],
+) -> Result<(), InertiaBoundError> {
+    if config.kind == crate::ControllerKind::Pd {
+        return Ok(());
+    }
+    let n_joints = config.n_joints.min(crate::MAX_JOINTS);
+    for (joint_idx, (joint, range)) in config.joints[..n_joints]
+        .iter()
+        .zip(ranges_kg_m2)
+        .enumerate()
+    {
+        let Some(range) = *range else { continue };
+        let norm = diagonal_range_norm(joint.mbar, range);
+        // Never NaN (`diagonal_range_norm` maps it to infinity).
+        if norm >= 1.0 {
+            return Err(InertiaBoundError {
+                joint_idx,
+                mbar: joint.mbar,
+                range_kg_m2: range,
+                norm,
+            });
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -340,5 +454,60 @@ mod tests {
         assert!(report.worst_norm < 1e-12);
         assert_eq!(report.n_points, 9);
         assert!(!worst_case(&plant, &[0.7, 0.03], &grid(2)).is_stable());
+    }
+
+    /// The closed form the daemon applies agrees with the general grid check over the same
+    /// decoupled model, and its bound is exactly `2 min`.
+    #[test]
+    fn diagonal_range_closed_form_agrees_with_the_grid_check() {
+        let ranges = [[0.2477, 0.3877], [0.031, 0.031], [0.5, 4.0]];
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..300 {
+            let mbar: Vec<f64> = ranges.iter().map(|[_, max]| next() * 2.5 * max).collect();
+            let model = DiagonalInertiaRange {
+                ranges_kg_m2: ranges.to_vec(),
+            };
+            let report = worst_case(&model, &mbar, &model.grid(5));
+            let closed = ranges
+                .iter()
+                .zip(&mbar)
+                .map(|(range, mbar)| diagonal_range_norm(*mbar, *range))
+                .fold(0.0, f64::max);
+            assert!(
+                (report.worst_norm - closed).abs() <= 1e-12 * closed.max(1.0),
+                "mbar {mbar:?}: grid {} closed form {closed}",
+                report.worst_norm
+            );
+        }
+        for [min, max] in ranges {
+            assert!(diagonal_range_norm(2.0 * min * (1.0 - 1e-12), [min, max]) < 1.0);
+            assert!(diagonal_range_norm(2.0 * min, [min, max]) >= 1.0);
+            assert!(diagonal_range_norm(1e-3 * min, [min, max]) < 1.0);
+            assert_eq!(diagonal_range_norm(f64::NAN, [min, max]), f64::INFINITY);
+        }
+    }
+
+    #[test]
+    fn inertia_ranges_refuse_with_the_number_the_norm_and_the_bound() {
+        let mut config = crate::ControllerConfig::new(crate::ControllerKind::Tdc, &[0.1, 0.07]);
+        let ranges = [Some([0.2477, 0.3877]), Some([0.031, 0.031])];
+        let error = check_inertia_ranges(&config, &ranges).expect_err("0.07 is beyond 2 x 0.031");
+        assert_eq!(error.joint_idx, 1);
+        assert_eq!(
+            error.to_string(),
+            "mbar 0.07 with inertia_kg_m2 [0.031, 0.031]: || I - M^-1 Mbar ||_2 = 1.2581 is not \
+             below 1 (the time-delay estimate is not stable for every inertia in the range; \
+             bound 0 < mbar < 0.062 = 2 x the smallest inertia)"
+        );
+        // A joint without a range is not checked; PD has no delay estimate.
+        assert_eq!(check_inertia_ranges(&config, &[ranges[0], None]), Ok(()));
+        config.kind = crate::ControllerKind::Pd;
+        assert_eq!(check_inertia_ranges(&config, &ranges), Ok(()));
     }
 }

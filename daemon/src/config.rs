@@ -174,6 +174,11 @@ pub struct JointSection {
     pub torque_limit_nm: f64,
     /// Constant inertia estimate, kg m², > 0.
     pub mbar: f64,
+    /// `[min, max]` of the inertia this joint sees over its workspace, kg m² (rotor x gear²
+    /// plus the links, from a datasheet or `tdcim-plant-sim inertia`); with it `mbar` must
+    /// keep `|| I - M^-1 Mbar ||_2 < 1`, i.e. `0 < mbar < 2 min`. Omit: not checked.
+    #[serde(default)]
+    pub inertia_kg_m2: Option<[f64; 2]>,
     /// Derivative gain, 1/s.
     #[serde(default = "default_kd")]
     pub kd: f64,
@@ -537,8 +542,28 @@ impl DaemonConfig {
                 }
             }
         }
+        for (joint_idx, joint) in self.joints.iter().enumerate() {
+            if let Some([min, max]) = joint.inertia_kg_m2
+                && !(min.is_finite() && max.is_finite() && min > 0.0 && min <= max)
+            {
+                return fail(
+                    &format!("joints[{joint_idx}].inertia_kg_m2"),
+                    format!(
+                        "[{min}, {max}] is invalid, expected finite [min, max] with 0 < min <= \
+                         max (kg m^2)"
+                    ),
+                );
+            }
+        }
         if let Err(error) = self.controller_config().validate() {
             return fail("joints / controller", error.to_string());
+        }
+        // Mbar against the plant's inertia range (the TDC condition, decoupled).
+        if let Err(error) = self.check_inertia(&self.controller_config()) {
+            return fail(
+                &format!("joints[{}].mbar", error.joint_idx),
+                self.inertia_message(&error),
+            );
         }
         // The gains must give a stable sampled error dynamics at this rate.
         if let Err(error) = tdcim_control::stability::check_rate_bounds(&self.controller_config()) {
@@ -687,6 +712,42 @@ impl DaemonConfig {
         self.controller.actuation_delay_cycles.unwrap_or(0)
     }
 
+    /// Each joint's `inertia_kg_m2`, in joint order.
+    pub fn inertia_ranges(&self) -> Vec<Option<[f64; 2]>> {
+        self.joints
+            .iter()
+            .map(|joint| joint.inertia_kg_m2)
+            .collect()
+    }
+
+    /// The names of the joints without an `inertia_kg_m2` (their Mbar is not checked against
+    /// the plant).
+    pub fn joints_without_inertia(&self) -> Vec<&str> {
+        self.joints
+            .iter()
+            .filter(|joint| joint.inertia_kg_m2.is_none())
+            .map(|joint| joint.name.as_str())
+            .collect()
+    }
+
+    /// `tdcim_control::stability::check_inertia_ranges` of `config` (this file's, or the
+    /// `--trajectory` scenario's gains) against this file's inertia ranges.
+    pub fn check_inertia(
+        &self,
+        config: &ControllerConfig,
+    ) -> Result<(), tdcim_control::stability::InertiaBoundError> {
+        tdcim_control::stability::check_inertia_ranges(config, &self.inertia_ranges())
+    }
+
+    /// The message of an inertia bound error, with the joint's name.
+    pub fn inertia_message(&self, error: &tdcim_control::stability::InertiaBoundError) -> String {
+        let name = self
+            .joints
+            .get(error.joint_idx)
+            .map_or("?", |joint| joint.name.as_str());
+        format!("joint {name}: {error}")
+    }
+
     /// The controller configuration this file describes (gap threshold: 50 periods).
     pub fn controller_config(&self) -> ControllerConfig {
         let mbar: Vec<f64> = self.joints.iter().map(|joint| joint.mbar).collect();
@@ -779,6 +840,68 @@ mbar = 0.0058
         // Just inside both bounds: accepted.
         let text = MINIMAL.replace("mbar = 0.03", "mbar = 0.03\nkd = 1950.0\nkp = 4.0e4");
         parse(&text).unwrap();
+    }
+
+    /// Mbar is checked against the configured inertia range: `0 < mbar < 2 min` (on main any
+    /// `mbar > 0` was accepted, e.g. 0.07 on an elbow of 0.031 kg m^2: bang-bang torque).
+    #[test]
+    fn mbar_beyond_twice_the_smallest_inertia_is_refused() {
+        let ranged = MINIMAL
+            .replace(
+                "mbar = 0.03",
+                "mbar = 0.03\ninertia_kg_m2 = [0.2477, 0.3877]",
+            )
+            .replace(
+                "mbar = 0.0058",
+                "mbar = 0.0058\ninertia_kg_m2 = [0.031, 0.031]",
+            );
+        let config = parse(&ranged).unwrap();
+        assert!(config.joints_without_inertia().is_empty());
+        let error = parse(&ranged.replace("mbar = 0.0058", "mbar = 0.07")).unwrap_err();
+        assert_eq!(
+            error.to_string(),
+            "t.toml: key `joints[1].mbar`: joint elbow: mbar 0.07 with inertia_kg_m2 [0.031, \
+             0.031]: || I - M^-1 Mbar ||_2 = 1.2581 is not below 1 (the time-delay estimate is \
+             not stable for every inertia in the range; bound 0 < mbar < 0.062 = 2 x the \
+             smallest inertia)"
+        );
+        // Exactly at the bound is refused, just below accepted.
+        let error = parse(&ranged.replace("mbar = 0.03\n", "mbar = 0.4954\n")).unwrap_err();
+        assert_eq!(error.key.as_deref(), Some("joints[0].mbar"));
+        assert!(
+            error
+                .message
+                .starts_with("joint shoulder: mbar 0.4954 with inertia_kg_m2 [0.2477, 0.3877]"),
+            "{}",
+            error.message
+        );
+        parse(&ranged.replace("mbar = 0.03\n", "mbar = 0.4953\n")).unwrap();
+        // PD has no delay estimate: not checked.
+        let pd = format!("[controller]\nkind = \"pd\"\n{ranged}")
+            .replace("mbar = 0.0058", "mbar = 0.07");
+        parse(&pd).unwrap();
+        // Without a range: accepted (existing files keep working), and said.
+        let config = parse(MINIMAL).unwrap();
+        assert_eq!(config.joints_without_inertia(), ["shoulder", "elbow"]);
+        // A range must be a range.
+        for (range, shown) in [
+            ("[0.0, 0.1]", "[0, 0.1]"),
+            ("[0.2, 0.1]", "[0.2, 0.1]"),
+            ("[nan, 0.1]", "[NaN, 0.1]"),
+            ("[0.1, inf]", "[0.1, inf]"),
+        ] {
+            let text = MINIMAL.replace(
+                "mbar = 0.0058",
+                &format!("mbar = 0.0058\ninertia_kg_m2 = {range}"),
+            );
+            assert_eq!(
+                parse(&text).unwrap_err().to_string(),
+                format!(
+                    "t.toml: key `joints[1].inertia_kg_m2`: {shown} is invalid, expected finite \
+                     [min, max] with 0 < min <= max (kg m^2)"
+                )
+            );
+        }
     }
 
     #[test]
@@ -894,7 +1017,13 @@ mbar = 0.0058
             let path = Path::new(env!("CARGO_MANIFEST_DIR"))
                 .join("config")
                 .join(name);
-            DaemonConfig::load(&path).unwrap_or_else(|error| panic!("{error}"));
+            let config = DaemonConfig::load(&path).unwrap_or_else(|error| panic!("{error}"));
+            // Every shipped file carries the inertia ranges, and its Mbar passes them.
+            assert!(
+                config.joints_without_inertia().is_empty(),
+                "{name}: {:?}",
+                config.joints_without_inertia()
+            );
         }
     }
 }

@@ -34,6 +34,8 @@ pub struct GatewaySettings {
     pub joint_names: Vec<String>,
     /// The controller configuration in force at start (SetParams edits a copy of it).
     pub controller_config: ControllerConfig,
+    /// Each joint's `inertia_kg_m2` (`None`: Mbar not checked against the plant).
+    pub inertia_ranges: Vec<Option<[f64; 2]>>,
     /// Telemetry subscriber buffer, frames.
     pub subscriber_buffer: usize,
     /// Maximum telemetry subscribers.
@@ -403,6 +405,7 @@ pub fn run(
     let mut server_state = ServerState {
         n_joints,
         config: settings.controller_config,
+        inertia_ranges: settings.inertia_ranges,
         cli_trajectory_id: settings.cli_trajectory_id,
         cli_trajectory: settings.cli_trajectory,
         start_tolerance_rad: settings.start_tolerance_rad,
@@ -692,6 +695,7 @@ impl ControlChannel {
 struct ServerState {
     n_joints: usize,
     config: ControllerConfig,
+    inertia_ranges: Vec<Option<[f64; 2]>>,
     cli_trajectory_id: u32,
     cli_trajectory: Option<Trajectory>,
     start_tolerance_rad: f64,
@@ -1373,6 +1377,17 @@ impl ServerState {
                 .map_or("?", String::as_str);
             (REJECT_INVALID_ARGUMENT, format!("joint {name}: {error}"))
         })?;
+        // And Mbar against the plant's inertia range, where the configuration gives one.
+        tdcim_control::stability::check_inertia_ranges(&config, &self.inertia_ranges).map_err(
+            |error| {
+                let name = self
+                    .upload
+                    .joint_names()
+                    .get(error.joint_idx)
+                    .map_or("?", String::as_str);
+                (REJECT_INVALID_ARGUMENT, format!("joint {name}: {error}"))
+            },
+        )?;
         Ok(config)
     }
 }

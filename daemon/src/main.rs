@@ -165,6 +165,9 @@ fn check_config(path: &Path) -> anyhow::Result<()> {
             Err(message) => anyhow::bail!("{}: {message}", path.display()),
         }
     }
+    if let Some(note) = inertia_note(&config) {
+        eprintln!("tdcimd: note: {note}");
+    }
     println!(
         "{}: valid ({} joints: {}, {} Hz, controller {})",
         path.display(),
@@ -179,6 +182,23 @@ fn check_config(path: &Path) -> anyhow::Result<()> {
         config.controller.kind.name()
     );
     Ok(())
+}
+
+/// What to say, once, when joints have no `inertia_kg_m2`.
+fn inertia_note(config: &DaemonConfig) -> Option<String> {
+    let unchecked = config.joints_without_inertia();
+    (!unchecked.is_empty()).then(|| {
+        let (joints, have) = if unchecked.len() == 1 {
+            ("joint", "has")
+        } else {
+            ("joints", "have")
+        };
+        format!(
+            "{joints} {} {have} no inertia_kg_m2: Mbar is not checked against the plant's \
+             inertia (docs/safety.md)",
+            unchecked.join(", ")
+        )
+    })
 }
 
 /// Takes the instance's lock, `<iceoryx2 root path>/tdcimd-<instance>.lock` (an exclusive
@@ -426,6 +446,9 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     // Before anything that could disturb a daemon already serving this instance (its CSV,
     // its services, its plant).
     let _instance_lock = lock_instance(&config.backend.instance)?;
+    if let Some(note) = inertia_note(&config) {
+        warn!("{note}");
+    }
     let n_joints = config.n_joints();
     let joint_names: Vec<String> = config
         .joints
@@ -467,6 +490,13 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
                 .get(error.joint_idx())
                 .map_or("?", String::as_str);
             anyhow::anyhow!("{}: controller: joint {name}: {error}", path.display())
+        })?;
+        config.check_inertia(&controller_config).map_err(|error| {
+            anyhow::anyhow!(
+                "{}: controller: {}",
+                path.display(),
+                config.inertia_message(&error)
+            )
         })?;
         cli_trajectory = Some(scenario.trajectory);
         initial = Some(Box::new(ReferenceSlot {
@@ -547,6 +577,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         instance: config.backend.instance.clone(),
         joint_names: joint_names.clone(),
         controller_config,
+        inertia_ranges: config.inertia_ranges(),
         subscriber_buffer: config.telemetry.subscriber_buffer,
         max_subscribers: config.telemetry.max_subscribers,
         telemetry_csv,

@@ -64,6 +64,19 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Print each joint's inertia range `[min, max]` of M_jj over the workspace (a tdcimd joint's
+    /// `inertia_kg_m2`) and the scenario's Mbar against it.
+    Inertia {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// Evaluate over this box on every joint, rad (`min,max`, e.g. the configuration's
+        /// `position_limit_rad`) instead of the trajectory's workspace.
+        #[arg(long, value_delimiter = ',', num_args = 1, allow_hyphen_values = true)]
+        limits: Option<Vec<f64>>,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Serve the scenario's plant over iceoryx2 shared memory to tdcimd (exit: SIGTERM/SIGINT).
     Serve {
         /// Scenario file (TOML).
@@ -123,6 +136,11 @@ fn main() {
             controller,
             json,
         } => run_tune(&scenario, controller, json),
+        Command::Inertia {
+            scenario,
+            limits,
+            json,
+        } => run_inertia(&scenario, limits, json),
         Command::Serve {
             scenario,
             watchdog_ms,
@@ -385,5 +403,57 @@ fn run_tune(path: &std::path::Path, kind: ControllerKind, json: bool) -> anyhow:
         "worst-case || I - M^-1 Mbar || at the optimum: {:.3}",
         report.worst_norm
     );
+    Ok(())
+}
+
+/// Grid points per joint of `inertia` (fine: the diagonal range only needs the extremes).
+const INERTIA_POINTS_PER_JOINT: usize = 101;
+
+fn run_inertia(path: &std::path::Path, limits: Option<Vec<f64>>, json: bool) -> anyhow::Result<()> {
+    let scenario = load(path)?;
+    let limits = match limits.as_deref() {
+        None => None,
+        Some(&[lower, upper]) => Some([lower, upper]),
+        Some(other) => anyhow::bail!("--limits takes 2 values (min,max), got {}", other.len()),
+    };
+    let report = offline::inertia(&scenario, limits, INERTIA_POINTS_PER_JOINT)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    println!(
+        "{}: inertia M_jj over {} ({} grid points)",
+        report.scenario, report.over, report.n_points
+    );
+    println!(
+        "{:<12} {:>12} {:>12} {:>14}   tdcimd joint key",
+        "joint", "min (kg m2)", "max (kg m2)", "Mbar < 2 min"
+    );
+    for (joint_idx, name) in report.joints.iter().enumerate() {
+        let [min, max] = report.inertia_kg_m2[joint_idx];
+        let [config_min, config_max] = report.config_inertia_kg_m2[joint_idx];
+        println!(
+            "{name:<12} {min:>12.6} {max:>12.6} {:>14.6}   inertia_kg_m2 = [{config_min}, {config_max}]",
+            2.0 * config_min
+        );
+    }
+    for check in &report.mbar_checks {
+        println!(
+            "{} Mbar {:?}: per-joint norm {:?} (tdcimd's check), coupled || I - M^-1 Mbar || {:.4}{}",
+            check.controller,
+            check.mbar,
+            check
+                .diagonal_norm
+                .iter()
+                .map(|norm| (norm * 1e4).round() / 1e4)
+                .collect::<Vec<_>>(),
+            check.coupled_norm,
+            if check.coupled_norm < 1.0 {
+                ""
+            } else {
+                " (not below 1: unstable by the coupled condition)"
+            }
+        );
+    }
     Ok(())
 }

@@ -503,3 +503,134 @@ pub fn tune(
         n_runs,
     })
 }
+
+/// The range of each joint's own inertia `M_jj(q)` over a workspace (what a daemon joint's
+/// `inertia_kg_m2` holds), from `tdcim-plant-sim inertia`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct InertiaReport {
+    /// Scenario name.
+    pub scenario: String,
+    /// Joint names.
+    pub joints: Vec<String>,
+    /// The box evaluated, per joint `[lower, upper]` (rad).
+    pub workspace_rad: Vec<[f64; 2]>,
+    /// Whether the box is the trajectory's (with a 0.1 rad margin) or the given limits.
+    pub over: String,
+    /// Grid points evaluated.
+    pub n_points: usize,
+    /// Per joint, smallest and largest `M_jj` on the grid (kg m^2).
+    pub inertia_kg_m2: Vec<[f64; 2]>,
+    /// The same, rounded outward to 4 significant digits (min down, max up): the value to
+    /// write into the daemon's configuration.
+    pub config_inertia_kg_m2: Vec<[f64; 2]>,
+    /// Per controller (`tdc`, `tdcim`): the scenario's Mbar, the decoupled worst norm of each
+    /// joint over its range, and the coupled worst-case `|| I - M^-1 Mbar ||_2` over the grid.
+    pub mbar_checks: Vec<MbarCheck>,
+}
+
+/// One controller's Mbar against the inertia (see [`InertiaReport`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct MbarCheck {
+    /// `tdc` or `tdcim`.
+    pub controller: String,
+    /// The scenario's Mbar.
+    pub mbar: Vec<f64>,
+    /// Per joint, `max |1 - Mbar / M_jj|` over the range (the daemon's check; < 1 passes).
+    pub diagonal_norm: Vec<f64>,
+    /// Worst `|| I - M^-1 Mbar ||_2` of the full (coupled) inertia over the grid.
+    pub coupled_norm: f64,
+}
+
+/// `value` rounded to 4 significant digits, down (`up == false`) or up.
+fn round_outward(value: f64, up: bool) -> f64 {
+    if !(value.is_finite() && value > 0.0) {
+        return value;
+    }
+    let scale = 10f64.powi(3 - value.log10().floor() as i32);
+    let scaled = value * scale;
+    // Decimal text of the rounded value, so the result is the shortest float of that text.
+    let rounded = if up { scaled.ceil() } else { scaled.floor() };
+    format!("{}", rounded / scale).parse().unwrap_or(value)
+}
+
+/// The per-joint inertia ranges of the scenario's plant over the trajectory's workspace (0.1
+/// rad margin) or, with `limits_rad`, over that box on every joint; a grid of
+/// `points_per_joint` per joint.
+pub fn inertia(
+    scenario: &Scenario,
+    limits_rad: Option<[f64; 2]>,
+    points_per_joint: usize,
+) -> anyhow::Result<InertiaReport> {
+    use tdcim_control::stability::InertiaModel;
+    let n_joints = scenario.n_joints();
+    let plant = scenario
+        .build_plant()
+        .map_err(|error| anyhow::anyhow!("{error}"))?;
+    let body = plant.body();
+    let (grid, over) = match limits_rad {
+        Some([lower, upper]) => {
+            if !(lower.is_finite() && upper.is_finite() && lower <= upper) {
+                anyhow::bail!("--limits [{lower}, {upper}] is invalid, expected finite min <= max");
+            }
+            (
+                WorkspaceGrid {
+                    lower_rad: vec![lower; n_joints],
+                    upper_rad: vec![upper; n_joints],
+                    points_per_joint,
+                },
+                format!("the box [{lower}, {upper}] rad on every joint"),
+            )
+        }
+        None => (
+            trajectory_grid(scenario, 0.1, points_per_joint),
+            "the trajectory's workspace (0.1 rad margin)".to_string(),
+        ),
+    };
+    let mut ranges = vec![[f64::INFINITY, f64::NEG_INFINITY]; n_joints];
+    let mut mass = vec![0.0; n_joints * n_joints];
+    let mut n_points = 0;
+    grid.for_each(|q_rad| {
+        body.mass_matrix(q_rad, &mut mass);
+        n_points += 1;
+        for (joint_idx, range) in ranges.iter_mut().enumerate() {
+            let inertia = mass[joint_idx * n_joints + joint_idx];
+            range[0] = range[0].min(inertia);
+            range[1] = range[1].max(inertia);
+        }
+    });
+    let config_ranges: Vec<[f64; 2]> = ranges
+        .iter()
+        .map(|&[min, max]| [round_outward(min, false), round_outward(max, true)])
+        .collect();
+    let mbar_checks = [ControllerKind::Tdc, ControllerKind::Tdcim]
+        .into_iter()
+        .map(|kind| {
+            let mbar = scenario.mbar(kind).to_vec();
+            MbarCheck {
+                controller: kind.name().to_string(),
+                diagonal_norm: mbar
+                    .iter()
+                    .zip(&config_ranges)
+                    .map(|(mbar, range)| stability::diagonal_range_norm(*mbar, *range))
+                    .collect(),
+                coupled_norm: stability::worst_case(body, &mbar, &grid).worst_norm,
+                mbar,
+            }
+        })
+        .collect();
+    Ok(InertiaReport {
+        scenario: scenario.name.clone(),
+        joints: scenario.joint_names.clone(),
+        workspace_rad: grid
+            .lower_rad
+            .iter()
+            .zip(&grid.upper_rad)
+            .map(|(lower, upper)| [*lower, *upper])
+            .collect(),
+        over,
+        n_points,
+        inertia_kg_m2: ranges,
+        config_inertia_kg_m2: config_ranges,
+        mbar_checks,
+    })
+}

@@ -77,3 +77,52 @@ fn check_config_rejects_with_exit_2_and_says_it_once() {
         "{stdout}"
     );
 }
+
+/// Mbar against the configured inertia range (`joints[].inertia_kg_m2`): beyond twice the
+/// smallest inertia is rejected input (exit 2) with the joint, the number, the norm and the
+/// bound, said once; a file without the ranges passes and says, once, that Mbar is not
+/// checked against the plant. On main any `mbar > 0` passed silently.
+#[test]
+fn check_config_refuses_mbar_beyond_the_inertia_range() {
+    let dir = TempDir::new("checkconfig-inertia");
+    let shipped =
+        std::fs::read_to_string(workspace_root().join("daemon/config/paper-scara.toml")).unwrap();
+    assert!(shipped.contains("mbar = 0.0058\n"));
+    let path = dir.path().join("heavy.toml");
+    std::fs::write(&path, shipped.replace("mbar = 0.0058\n", "mbar = 0.07\n")).unwrap();
+    let (code, stdout, stderr) = check_config(&path);
+    assert_eq!(code, 2, "stdout: {stdout}\nstderr: {stderr}");
+    assert!(!stdout.contains("valid"), "{stdout}");
+    assert_eq!(
+        stderr.trim_end(),
+        format!(
+            "tdcimd: error: {}: key `joints[1].mbar`: joint elbow: mbar 0.07 with inertia_kg_m2 \
+             [0.031, 0.031]: || I - M^-1 Mbar ||_2 = 1.2581 is not below 1 (the time-delay \
+             estimate is not stable for every inertia in the range; bound 0 < mbar < 0.062 = 2 \
+             x the smallest inertia)",
+            path.display()
+        )
+    );
+    // The shipped file carries the ranges: valid, nothing noted.
+    let path = dir.path().join("shipped.toml");
+    std::fs::write(&path, &shipped).unwrap();
+    let (code, stdout, stderr) = check_config(&path);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    assert!(!stderr.contains("inertia_kg_m2"), "{stderr}");
+    // Without the ranges: still valid (existing files keep working), and said once.
+    let unranged: String = shipped
+        .lines()
+        .filter(|line| !line.starts_with("inertia_kg_m2"))
+        .map(|line| format!("{line}\n"))
+        .collect();
+    let path = dir.path().join("unranged.toml");
+    std::fs::write(&path, unranged.replace("mbar = 0.0058\n", "mbar = 0.07\n")).unwrap();
+    let (code, stdout, stderr) = check_config(&path);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    assert!(stdout.contains("valid (2 joints"), "{stdout}");
+    assert_eq!(
+        stderr.trim_end(),
+        "tdcimd: note: joints shoulder, elbow have no inertia_kg_m2: Mbar is not checked \
+         against the plant's inertia (docs/safety.md)"
+    );
+}

@@ -242,3 +242,141 @@ fn a_finite_trajectory_with_a_non_finite_reference_faults_and_never_runs() {
         assert!((q - q_des).abs() < 1e-3, "{joint}: q {q}, q_des {q_des}");
     }
 }
+
+/// Runs `tdcim-client --instance INSTANCE ARGS...`: (exit code, stdout, stderr).
+fn client_cli(instance: &str, args: &[&str]) -> (i32, String, String) {
+    let output = std::process::Command::new(bin_dir().join("tdcim-client"))
+        .arg("--instance")
+        .arg(instance)
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        output.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&output.stdout).into_owned(),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
+}
+
+/// `set-params` with an Mbar beyond twice the joint's smallest configured inertia
+/// (`inertia_kg_m2`) is refused before anything reaches the RT thread: exit 2 with the joint,
+/// the number, the norm and the bound; the running motion goes on with its parameters (no
+/// "parameters applied", still Running, no fault), and a valid Mbar is then applied. A
+/// `--trajectory` scenario whose Mbar breaks the range does not start. On main both were
+/// accepted (0.07 kg m^2 on an elbow of 0.031: bang-bang torque).
+#[test]
+fn set_params_beyond_the_inertia_range_is_refused_and_the_motion_runs_on() {
+    let dir = TempDir::new("hostile-inertia");
+    let instance = instance("hinertia");
+    let arm = tdcim_control::trajectory::PlanarArm2 {
+        link1_m: 0.35,
+        link2_m: 0.2,
+    };
+    let (q0, _, _) = arm.inverse_kinematics([0.36, 0.2], [0.0; 2], [0.0; 2], 1.0);
+    // A slow sine from where the plant starts, long enough never to end during the test.
+    let scenario = scenario_with(
+        &dir,
+        &format!(
+            "kind = \"sine\"\noffset_rad = [{:?}, {:?}]\namplitude_rad = [0.02, 0.02]\n\
+             frequency_hz = [0.5, 0.5]\nduration_s = 100000.0\n",
+            q0[0], q0[1]
+        ),
+    );
+    let config = config(&dir).display().to_string();
+    // A scenario with an elbow Mbar beyond the range: the daemon refuses to start.
+    let heavy = dir.path().join("heavy.toml");
+    let text = std::fs::read_to_string(&scenario).unwrap();
+    assert!(text.contains("tdcim = [0.03, 0.0058]"));
+    std::fs::write(
+        &heavy,
+        text.replace("tdcim = [0.03, 0.0058]", "tdcim = [0.03, 0.07]"),
+    )
+    .unwrap();
+    let output = std::process::Command::new(bin_dir().join("tdcimd"))
+        .args(["--config", &config, "--lockstep", "--instance", &instance])
+        .arg("--trajectory")
+        .arg(&heavy)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "tdcimd: error: {}: controller: joint elbow: mbar 0.07 with inertia_kg_m2 [0.031, \
+             0.031]: || I - M^-1 Mbar ||_2 = 1.2581 is not below 1",
+            heavy.display()
+        )),
+        "{stderr}"
+    );
+
+    let scenario = scenario.display().to_string();
+    let plant_scenario = workspace_root().join(SCENARIO).display().to_string();
+    let _plant = ChildGuard::spawn(
+        "plant",
+        &bin_dir().join("tdcim-plant-sim"),
+        &[
+            "serve",
+            &plant_scenario,
+            "--lockstep",
+            "--instance",
+            &instance,
+        ],
+        dir.path(),
+    );
+    let daemon = ChildGuard::spawn(
+        "daemon",
+        &bin_dir().join("tdcimd"),
+        &[
+            "--config",
+            &config,
+            "--lockstep",
+            "--trajectory",
+            &scenario,
+            "--instance",
+            &instance,
+        ],
+        dir.path(),
+    );
+    let mut client = Client::connect(&instance, &daemon);
+    let running = wait_until(Duration::from_secs(30), || {
+        client.status().state == STATE_RUNNING
+    });
+    assert!(running, "{}", daemon.stderr());
+    let (code, stdout, stderr) = client_cli(&instance, &["set-params", "--mbar", "0.03,0.07"]);
+    assert_eq!(code, 2, "stdout: {stdout}\nstderr: {stderr}");
+    assert!(
+        stderr.contains(
+            "joint elbow: mbar 0.07 with inertia_kg_m2 [0.031, 0.031]: || I - M^-1 Mbar ||_2 = \
+             1.2581 is not below 1 (the time-delay estimate is not stable for every inertia in \
+             the range; bound 0 < mbar < 0.062 = 2 x the smallest inertia)"
+        ),
+        "{stderr}"
+    );
+    // The shoulder too, with the other joint fine.
+    let (code, _, stderr) = client_cli(&instance, &["set-params", "--mbar", "0.6,0.0058"]);
+    assert_eq!(code, 2, "{stderr}");
+    assert!(
+        stderr.contains("joint shoulder: mbar 0.6 with inertia_kg_m2 [0.2616, 0.3878]"),
+        "{stderr}"
+    );
+    let status = client.status();
+    assert_eq!(
+        (status.state, status.fault_code),
+        (STATE_RUNNING, 0),
+        "{}",
+        daemon.stderr()
+    );
+    assert!(
+        !daemon.stderr().contains("controller parameters applied"),
+        "{}",
+        daemon.stderr()
+    );
+    // A valid Mbar goes through the same path and is applied.
+    let (code, stdout, stderr) = client_cli(&instance, &["set-params", "--mbar", "0.03,0.006"]);
+    assert_eq!(code, 0, "stdout: {stdout}\nstderr: {stderr}");
+    let applied = wait_until(Duration::from_secs(10), || {
+        daemon.stderr().contains("controller parameters applied")
+    });
+    assert!(applied, "{}", daemon.stderr());
+    assert_eq!(client.status().state, STATE_RUNNING, "{}", daemon.stderr());
+}
