@@ -27,6 +27,7 @@ use tdcim_can::sdo::{
 use tdcim_can::{CanFrame, NodeId};
 use tdcim_control::{JointArray, MAX_JOINTS, Nanos};
 
+use crate::drive::DriveChain;
 use crate::offline::Rig;
 use crate::scenario::Scenario;
 
@@ -201,6 +202,17 @@ impl CanDrivesConfig {
             watchdog_timeout_ns: DEFAULT_WATCHDOG_TIMEOUT_NS,
         })
     }
+
+    /// The scenario's drives: the scaling of its `[drive]` section, else [`Self::new`]'s.
+    pub fn for_scenario(scenario: &Scenario) -> anyhow::Result<CanDrivesConfig> {
+        let mut config = CanDrivesConfig::new()?;
+        if let Some(drive) = &scenario.drive {
+            config.scaling = drive.scaling().map_err(|error| {
+                anyhow::anyhow!("{}: key `drive`: {error}", scenario.path.display())
+            })?;
+        }
+        Ok(config)
+    }
 }
 
 /// Counters of the drive side of the bus.
@@ -236,6 +248,8 @@ pub struct CanDrives {
     period: Nanos,
     stats: CanDrivesStats,
     tau_nm: JointArray,
+    /// The scenario's drive chain (`[drive]`): the drives' velocity, current loop, ripple.
+    chain: Option<DriveChain>,
 }
 
 impl CanDrives {
@@ -258,6 +272,34 @@ impl CanDrives {
         }
         let rig = Rig::new(scenario)
             .map_err(|error| anyhow::anyhow!("{}: plant: {error}", scenario.path.display()))?;
+        let chain = match &scenario.drive {
+            Some(spec) => {
+                let chain = DriveChain::new(spec, n_joints).map_err(|error| {
+                    anyhow::anyhow!("{}: key `drive`: {error}", scenario.path.display())
+                })?;
+                anyhow::ensure!(
+                    spec.actuation_delay_cycles == 1
+                        && spec.quantise_position
+                        && spec.quantise_torque,
+                    "{}: key `drive`: actuation_delay_cycles = {}, quantise_position = {}, \
+                     quantise_torque = {} are offline experiments; drives on a bus latch the \
+                     RPDO at the next SYNC (1) and carry whole counts and per mille (true)",
+                    scenario.path.display(),
+                    spec.actuation_delay_cycles,
+                    spec.quantise_position,
+                    spec.quantise_torque
+                );
+                anyhow::ensure!(
+                    chain.scaling() == config.scaling,
+                    "{}: the drives' scaling {:?} differs from the scenario's [drive] {:?}",
+                    scenario.path.display(),
+                    config.scaling,
+                    chain.scaling()
+                );
+                Some(chain)
+            }
+            None => None,
+        };
         let drives = nodes
             .iter()
             .map(|&node| {
@@ -275,6 +317,7 @@ impl CanDrives {
             period: scenario.period,
             stats: CanDrivesStats::default(),
             tau_nm: [0.0; MAX_JOINTS],
+            chain,
         };
         can_drives.update_measurements();
         Ok(can_drives)
@@ -362,8 +405,18 @@ impl CanDrives {
             self.send_all(drive_idx, &out, link);
         }
         if is_sync {
+            let period_s = self.period.as_secs_f64();
             for (joint_idx, drive) in self.drives.iter().enumerate() {
-                self.tau_nm[joint_idx] = drive.applied_torque_nm();
+                let latched_nm = drive.applied_torque_nm();
+                self.tau_nm[joint_idx] = match &mut self.chain {
+                    Some(chain) => chain.actuate(
+                        joint_idx,
+                        latched_nm,
+                        self.rig.state().q_rad[joint_idx],
+                        period_s,
+                    ),
+                    None => latched_nm,
+                };
             }
             self.rig.apply(&self.tau_nm, self.period);
             self.stats.n_physics_steps += 1;
@@ -439,14 +492,23 @@ impl CanDrives {
 
     fn update_measurements(&mut self) {
         let measurement = self.rig.measure(self.period);
+        let period_s = self.period.as_secs_f64();
         for (joint_idx, drive) in self.drives.iter_mut().enumerate() {
             let torque_nm = drive.applied_torque_nm();
-            if drive
-                .set_physical_state(
+            let (q_rad, qd_rad_s) = match &mut self.chain {
+                Some(chain) => chain.sample(
+                    joint_idx,
                     measurement.q_rad[joint_idx],
                     measurement.qd_rad_s[joint_idx],
-                    torque_nm,
-                )
+                    period_s,
+                ),
+                None => (
+                    measurement.q_rad[joint_idx],
+                    measurement.qd_rad_s[joint_idx],
+                ),
+            };
+            if drive
+                .set_physical_state(q_rad, qd_rad_s, torque_nm)
                 .is_err()
             {
                 self.stats.n_bad_measurements += 1;
@@ -540,7 +602,7 @@ pub fn serve(
     nodes: &[NodeId],
     watchdog_timeout_ns: u64,
 ) -> anyhow::Result<()> {
-    let mut config = CanDrivesConfig::new()?;
+    let mut config = CanDrivesConfig::for_scenario(scenario)?;
     config.watchdog_timeout_ns = watchdog_timeout_ns;
     let mut drives = CanDrives::new(scenario, nodes, config)?;
     let mut link = SocketLink::open(iface)?;
@@ -551,9 +613,9 @@ pub fn serve(
         node_list.join(","),
         scenario.name,
         config.watchdog_timeout_ns / 1_000_000,
-        DEFAULT_COUNTS_PER_MOTOR_REV,
-        DEFAULT_GEAR_RATIO,
-        DEFAULT_RATED_TORQUE_MNM
+        config.scaling.counts_per_motor_rev(),
+        config.scaling.gear_ratio(),
+        config.scaling.rated_torque_mnm()
     );
     drives.run(&mut link, Duration::from_millis(1), &mut |_| false)
 }

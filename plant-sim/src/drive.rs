@@ -200,9 +200,6 @@ impl DriveChain {
         if !(q_true_rad.is_finite() && qd_true_rad_s.is_finite()) {
             return (q_true_rad, qd_true_rad_s);
         }
-        if !self.spec.quantise_position {
-            return (q_true_rad, qd_true_rad_s);
-        }
         let counts = (q_true_rad * per_rad).round() as i64;
         let difference_counts_per_s = match axis.prev_counts {
             Some(prev) if dt_s > 0.0 => (counts - prev) as f64 / dt_s,
@@ -224,11 +221,18 @@ impl DriveChain {
                 axis.velocity_counts_per_s
             }
         };
-        // The TPDO carries whole counts and counts/s.
-        (
-            counts as f64 / per_rad,
-            velocity_counts_per_s.round() / per_rad,
-        )
+        // The TPDO carries whole counts and counts/s (unless an experiment switches the
+        // position's quantisation off: the velocity still comes from the encoder).
+        let q_rad = if self.spec.quantise_position {
+            counts as f64 / per_rad
+        } else {
+            q_true_rad
+        };
+        let qd_rad_s = match self.spec.velocity {
+            DriveVelocity::Ideal if !self.spec.quantise_position => qd_true_rad_s,
+            _ => velocity_counts_per_s.round() / per_rad,
+        };
+        (q_rad, qd_rad_s)
     }
 
     /// The joint torque the drive applies for a command of `tau_nm`: the master's encoding to
@@ -261,7 +265,13 @@ impl DriveChain {
 
     /// The torque on the plant over the next `dt_s` for the latched `tau_latched_nm`: the
     /// current loop's mean response over the period, plus the ripple at the true position.
-    pub fn actuate(&mut self, joint: usize, tau_latched_nm: f64, q_true_rad: f64, dt_s: f64) -> f64 {
+    pub fn actuate(
+        &mut self,
+        joint: usize,
+        tau_latched_nm: f64,
+        q_true_rad: f64,
+        dt_s: f64,
+    ) -> f64 {
         let time_constant_s = self.spec.current_loop_time_constant_s;
         let ripple_nm = match self.spec.torque_ripple {
             Some(ripple) if q_true_rad.is_finite() => {
@@ -342,7 +352,10 @@ mod tests {
         spec.current_loop_time_constant_s = 1e-3;
         let mut chain = DriveChain::new(&spec, 1).unwrap();
         let mean = chain.actuate(0, 1.0, 0.0, 1e-3);
-        assert!((mean - (1.0 - (1.0 - (-1.0f64).exp()))).abs() < 1e-12, "{mean}");
+        assert!(
+            (mean - (1.0 - (1.0 - (-1.0f64).exp()))).abs() < 1e-12,
+            "{mean}"
+        );
     }
 
     #[test]
@@ -361,6 +374,9 @@ mod tests {
         );
         spec.actuation_delay_cycles = 1;
         spec.gear_ratio = 0.0;
-        assert_eq!(spec.validate().unwrap_err(), "gear ratio must be finite and > 0");
+        assert_eq!(
+            spec.validate().unwrap_err(),
+            "gear ratio must be finite and > 0"
+        );
     }
 }

@@ -8,6 +8,7 @@
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod can_drives;
+pub mod drive;
 pub mod dynamics;
 pub mod friction;
 pub mod inject;

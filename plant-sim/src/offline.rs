@@ -14,6 +14,7 @@ use tdcim_control::{
     Controller, ControllerKind, JointArray, MAX_JOINTS, Nanos, StepInput, StepOutput,
 };
 
+use crate::drive::DriveChain;
 use crate::plant::{Plant, PlantError, PlantState};
 use crate::scenario::Scenario;
 use crate::sensor::Sensor;
@@ -151,6 +152,14 @@ pub fn run(
         .map_err(|error| anyhow::anyhow!("{}: controller: {error}", scenario.path.display()))?;
     let mut rig = Rig::new(scenario)
         .map_err(|error| anyhow::anyhow!("{}: plant: {error}", scenario.path.display()))?;
+    let mut chain = match &scenario.drive {
+        Some(spec) => Some(
+            DriveChain::new(spec, n_joints)
+                .map_err(|error| anyhow::anyhow!("{}: drive: {error}", scenario.path.display()))?,
+        ),
+        None => None,
+    };
+    let mut tau_plant_nm = [0.0; MAX_JOINTS];
     let period = scenario.period;
     let mut reference = ReferenceSample::ZERO;
     let mut input = StepInput::ZERO;
@@ -171,7 +180,20 @@ pub fn run(
     let mut diverged = false;
     let mut cycles_run = 0;
     for cycle in 0..n_cycles {
-        let measurement = rig.measure(period);
+        let mut measurement = rig.measure(period);
+        if let Some(chain) = &mut chain {
+            // What the drives report at this SYNC.
+            for joint_idx in 0..n_joints {
+                let (q_rad, qd_rad_s) = chain.sample(
+                    joint_idx,
+                    measurement.q_rad[joint_idx],
+                    measurement.qd_rad_s[joint_idx],
+                    period.as_secs_f64(),
+                );
+                measurement.q_rad[joint_idx] = q_rad;
+                measurement.qd_rad_s[joint_idx] = qd_rad_s;
+            }
+        }
         scenario
             .trajectory
             .sample(measurement.t.as_secs_f64(), &mut reference);
@@ -199,7 +221,24 @@ pub fn run(
         if diverged {
             break;
         }
-        rig.apply(&output.tau_nm, period);
+        match &mut chain {
+            Some(chain) => {
+                // The RPDO carries ‰; the drive latches it at a later SYNC and its current
+                // loop puts it on the joint.
+                for joint_idx in 0..n_joints {
+                    let commanded_nm = chain.quantise_torque(output.tau_nm[joint_idx]);
+                    let latched_nm = chain.latch(joint_idx, commanded_nm);
+                    tau_plant_nm[joint_idx] = chain.actuate(
+                        joint_idx,
+                        latched_nm,
+                        q_true_rad[joint_idx],
+                        period.as_secs_f64(),
+                    );
+                }
+                rig.apply(&tau_plant_nm, period);
+            }
+            None => rig.apply(&output.tau_nm, period),
+        }
     }
     for (joint_idx, joint) in joints.iter_mut().enumerate().take(n_joints) {
         joint.rms_error_rad = (sum_sq[joint_idx] / cycles_run.max(1) as f64).sqrt();

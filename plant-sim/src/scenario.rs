@@ -10,6 +10,7 @@ use tdcim_control::{
     AccelSource, ControllerConfig, ControllerKind, JointGains, MAX_JOINTS, Nanos, TdcimForm,
 };
 
+use crate::drive::DriveSpec;
 use crate::dynamics::RigidBodySpec;
 use crate::friction::FrictionSpec;
 use crate::plant::Plant;
@@ -53,6 +54,8 @@ struct ScenarioFile {
     initial: InitialSection,
     trajectory: TrajectorySpec,
     controller: ControllerSection,
+    #[serde(default)]
+    drive: Option<DriveSpec>,
 }
 
 fn default_sensor() -> SensorSpec {
@@ -143,6 +146,9 @@ pub struct Scenario {
     pub trajectory_spec: TrajectorySpec,
     /// Validated reference.
     pub trajectory: Trajectory,
+    /// The drive chain between controller and plant (`[drive]`); `None`: the controller's
+    /// torque reaches the plant at once and the `[sensor]` alone measures.
+    pub drive: Option<DriveSpec>,
     kd: Vec<f64>,
     kp: Vec<f64>,
     torque_limit_nm: Vec<f64>,
@@ -271,6 +277,7 @@ impl Scenario {
             initial_offset_rad: file.initial.offset_rad,
             trajectory_spec: file.trajectory,
             trajectory,
+            drive: file.drive,
             kd: file.controller.kd,
             kp: file.controller.kp,
             torque_limit_nm: file.controller.torque_limit_nm,
@@ -289,6 +296,9 @@ impl Scenario {
             .map_err(|error| fail("plant", error.to_string()))?;
         Sensor::new(&scenario.sensor, n_joints)
             .map_err(|error| fail("sensor", error.to_string()))?;
+        if let Some(drive) = &scenario.drive {
+            drive.validate().map_err(|error| fail("drive", error))?;
+        }
         for kind in [
             ControllerKind::Tdc,
             ControllerKind::Tdcim,

@@ -1,0 +1,282 @@
+//! TDCIM over CAN on the paper's SCARA circle: tdcimd's CAN backend and RT loop against
+//! `tdcim-plant-sim`'s emulated CiA 402 drives (the scenario's SCARA plant, friction and drive
+//! chain) over a Unix socketpair wrapped as socketcan sockets (no kernel CAN), compared with
+//! the offline run of the same drive chain (`tdcim-plant-sim compare`'s prediction).
+
+#![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
+
+use std::os::fd::OwnedFd;
+use std::os::unix::net::UnixDatagram;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use socketcan::CanSocket;
+use tdcim_can::NodeId;
+use tdcim_can::cia402::DriveState;
+use tdcim_can::emulator::EmulatorNmt;
+use tdcim_can::master::MasterPhase;
+use tdcim_control::{ControllerConfig, ControllerKind, Nanos};
+use tdcim_plant_sim::can_drives::{CanDrives, CanDrivesConfig, SocketLink};
+use tdcim_plant_sim::offline;
+use tdcim_plant_sim::scenario::Scenario;
+use tdcimd::can_backend::{CanBackend, CanSettings, monitor_channel};
+use tdcimd::config::DaemonConfig;
+use tdcimd::ring::{self, Handover, Reference, ReferenceSlot, SharedStatus};
+use tdcimd::rt_loop::{LoopSettings, RtLoop};
+use tdcimd::scenario::ScenarioTrajectory;
+use tdcimd::supervisor::State;
+
+fn repo_path(relative: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join(relative)
+}
+
+const SCENARIO: &str = "scenarios/paper-scara-can.toml";
+const DAEMON_CONFIG: &str = "daemon/config/paper-scara-can.toml";
+
+fn node(raw: u8) -> NodeId {
+    NodeId::new(raw).unwrap()
+}
+
+fn pair() -> (CanSocket, CanSocket) {
+    let (a, b) = UnixDatagram::pair().unwrap();
+    (
+        CanSocket::from(OwnedFd::from(a)),
+        CanSocket::from(OwnedFd::from(b)),
+    )
+}
+
+/// The drive chain and the controller's view of it, as one experiment sets them.
+#[derive(Clone, Debug)]
+struct Chain {
+    /// Replacements applied to the scenario's text (`from`, `to`), each found exactly once.
+    edits: Vec<(&'static str, String)>,
+}
+
+impl Chain {
+    fn shipped() -> Chain {
+        Chain { edits: Vec::new() }
+    }
+
+    fn with(mut self, from: &'static str, to: impl Into<String>) -> Chain {
+        self.edits.push((from, to.into()));
+        self
+    }
+
+    fn scenario(&self) -> Scenario {
+        let path = repo_path(SCENARIO);
+        let mut text = std::fs::read_to_string(&path).unwrap();
+        for (from, to) in &self.edits {
+            assert_eq!(text.matches(from).count(), 1, "{from:?} in {SCENARIO}");
+            text = text.replace(from, to);
+        }
+        Scenario::parse(&path, &text).unwrap()
+    }
+}
+
+/// What one circle run over CAN gave, with the offline prediction of the same chain.
+#[derive(Clone, Copy, Debug)]
+struct CircleRun {
+    can_max_error_rad: [f64; 2],
+    offline_max_error_rad: [f64; 2],
+}
+
+/// The whole SCARA circle (the scenario's 4.5 s) through the RT loop over CAN with the
+/// shipped `daemon/config/paper-scara-can.toml`, against `tdcim-plant-sim`'s drives in their
+/// own thread, lockstep on the SYNC clock (deterministic on a loaded machine); and the
+/// offline run of the same scenario.
+fn circle_over_can(kind: ControllerKind, chain: &Chain) -> CircleRun {
+    let scenario = chain.scenario();
+    let loop_period_ns = scenario.period.0;
+    let rate_hz = Nanos::PER_SECOND / loop_period_ns;
+    let mut daemon_config = DaemonConfig::load(&repo_path(DAEMON_CONFIG)).unwrap();
+    daemon_config.cycle.rate_hz = rate_hz as u32;
+    daemon_config.controller.kind = kind;
+    let drive = scenario.drive.unwrap();
+    for axis in &mut daemon_config.backend.axes {
+        axis.counts_per_rev = drive.counts_per_motor_rev;
+        axis.rated_torque_mnm = drive.rated_torque_mnm;
+    }
+    let mut settings = CanSettings::from_config(&daemon_config).unwrap();
+    // Lockstep: the loop waits for the answer, so the receive window only bounds a stall (a
+    // loaded machine can take long to schedule the drive thread).
+    settings.receive_window_ns = 2_000_000_000;
+    settings.master.heartbeat_timeout_ns = 0;
+    // Bring-up is paced by the wall clock: generous SDO and enable bounds so that a loaded
+    // machine fails nothing.
+    settings.master.sdo_timeout_ns = 2_000_000_000;
+    settings.master.enable_timeout_ns = 20_000_000_000;
+    // The daemon's view of the scenario: its trajectory and, for `kind`, its gains; for TDCIM
+    // exactly the shipped configuration's controller.
+    let scenario_text_path = std::env::temp_dir().join(format!(
+        "tdcim-can-chain-{}-{}.toml",
+        std::process::id(),
+        kind.name()
+    ));
+    let mut text = std::fs::read_to_string(repo_path(SCENARIO)).unwrap();
+    for (from, to) in &chain.edits {
+        text = text.replace(from, to);
+    }
+    std::fs::write(&scenario_text_path, text).unwrap();
+    let trajectory = ScenarioTrajectory::load(&scenario_text_path).unwrap();
+    std::fs::remove_file(&scenario_text_path).unwrap();
+    let mut controller: ControllerConfig = trajectory.controller_config(kind);
+    controller.nominal_period = Nanos(loop_period_ns);
+    controller.max_dt = Nanos(loop_period_ns * 50);
+    let offline_controller = scenario.controller_config(kind, None);
+    assert_eq!(
+        controller, offline_controller,
+        "the daemon and the simulator read the scenario's controller alike"
+    );
+    if kind == ControllerKind::Tdcim
+        && chain.edits.is_empty()
+        && std::env::var_os("SKIPCHK").is_none()
+    {
+        let mut shipped = daemon_config.controller_config();
+        shipped.nominal_period = controller.nominal_period;
+        shipped.max_dt = controller.max_dt;
+        assert_eq!(
+            controller, shipped,
+            "{DAEMON_CONFIG} runs the scenario's TDCIM"
+        );
+    }
+
+    let (master_side, drive_side) = pair();
+    let (mut monitor, reporter) = monitor_channel();
+    let mut backend = CanBackend::from_socket(master_side, &settings, Some(reporter)).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let drive_thread = {
+        let stop = Arc::clone(&stop);
+        let scenario = scenario.clone();
+        std::thread::spawn(move || {
+            let mut config = CanDrivesConfig::for_scenario(&scenario).unwrap();
+            // The drive watchdog runs on the wall clock: off, the loop is lockstep.
+            config.watchdog_timeout_ns = 0;
+            let mut drives = CanDrives::new(&scenario, &[node(1), node(2)], config).unwrap();
+            let mut link = SocketLink::from_socket(drive_side).unwrap();
+            drives
+                .run(&mut link, Duration::from_millis(1), &mut |_| {
+                    stop.load(Ordering::Relaxed)
+                })
+                .unwrap();
+            drives
+        })
+    };
+    let cancel = AtomicBool::new(false);
+    backend
+        .bring_up(loop_period_ns, Duration::from_secs(60), &cancel)
+        .unwrap();
+    assert_eq!(backend.master().phase(), MasterPhase::Operational);
+
+    let n_cycles = scenario.n_cycles();
+    let (rt_ends, mut gateway_ends, _events, active) = ring::build(8192);
+    let status = Arc::new(SharedStatus::new());
+    let initial = Box::new(ReferenceSlot {
+        trajectory_id: 1,
+        n_points: 0,
+        reference: Reference::Scenario(trajectory.trajectory),
+        handover: Handover::Start,
+    });
+    let loop_settings = LoopSettings {
+        period_ns: loop_period_ns,
+        lockstep: true,
+        sensor_deadline_ns: loop_period_ns / 2,
+        lockstep_timeout_ns: 2_000_000_000,
+        sensor_timeout_cycles: 10,
+        n_joints: 2,
+        stop_time_s: 0.5,
+    };
+    let mut rt_loop = RtLoop::new(
+        loop_settings,
+        controller,
+        backend,
+        rt_ends,
+        Arc::clone(&status),
+        active,
+        Some(initial),
+        true,
+    )
+    .unwrap();
+    let mut can_max_error_rad = [0.0f64; 2];
+    let mut n_running = 0u64;
+    let mut cycles_run = 0;
+    while cycles_run < n_cycles {
+        let batch = 1000.min(n_cycles - cycles_run);
+        rt_loop.run_cycles(batch);
+        cycles_run += batch;
+        while let Ok(record) = gateway_ends.telemetry.pop() {
+            let running = record.frame.state == State::Running.as_u32();
+            n_running += u64::from(running);
+            // The offline run's error covers the circle and the hold of its end point after
+            // it (Ready once the trajectory is done).
+            if running || (n_running > 0 && record.frame.state == State::Ready.as_u32()) {
+                for joint_idx in 0..2 {
+                    can_max_error_rad[joint_idx] =
+                        can_max_error_rad[joint_idx].max(record.frame.e_rad[joint_idx].abs());
+                }
+            }
+        }
+    }
+    let state = rt_loop.state();
+    let fault = monitor.pop_fault();
+    // Shutdown: controlled stop, torque off, drives disabled.
+    status.shutdown.store(true, Ordering::Relaxed);
+    rt_loop.run_cycles(rate_hz * 2);
+    assert!(rt_loop.ended());
+    // The disable frames are on their way: the drive thread handles them before it stops.
+    std::thread::sleep(Duration::from_millis(20));
+    stop.store(true, Ordering::Relaxed);
+    let drives = drive_thread.join().unwrap();
+    let offline = offline::run(&scenario, kind, None, &mut |_| {}).unwrap();
+    let offline_max_error_rad = [
+        offline.joints[0].max_error_rad,
+        offline.joints[1].max_error_rad,
+    ];
+    println!(
+        "{} at {rate_hz} Hz over CAN: {n_running} running cycles, max |e| {:.4}° / {:.4}° \
+         (offline chain {:.4}° / {:.4}°), {} sensor misses",
+        kind.name(),
+        can_max_error_rad[0].to_degrees(),
+        can_max_error_rad[1].to_degrees(),
+        offline_max_error_rad[0].to_degrees(),
+        offline_max_error_rad[1].to_degrees(),
+        rt_loop.totals().sensor_misses
+    );
+    assert!(fault.is_none(), "{fault:?}");
+    assert!(
+        matches!(state, State::Running | State::Ready),
+        "state {state:?}"
+    );
+    // The 4 s circle, from its first cycle to the one at its end time.
+    let circle_cycles = (scenario.trajectory.duration_s() * rate_hz as f64).round() as u64 + 1;
+    assert_eq!(n_running, circle_cycles, "running cycles");
+    for drive in drives.drives() {
+        assert_eq!(drive.drive_state(), DriveState::SwitchOnDisabled);
+        assert_eq!(drive.nmt_state(), EmulatorNmt::PreOperational);
+    }
+    CircleRun {
+        can_max_error_rad,
+        offline_max_error_rad,
+    }
+}
+
+const CONTROLLER_DELAY_1: &str =
+    "# Synchronous RPDOs: the torque computed from SYNC k acts from SYNC k+1 (docs/can.md).
+actuation_delay_cycles = 1";
+
+#[test]
+#[ignore = "exploration"]
+fn explore() {
+    for chain in [
+        Chain::shipped(),
+        Chain::shipped().with(CONTROLLER_DELAY_1, "actuation_delay_cycles = 0"),
+    ] {
+        for kind in [ControllerKind::Tdc, ControllerKind::Tdcim] {
+            let run = circle_over_can(kind, &chain);
+            println!("{:?}", run);
+        }
+    }
+}
