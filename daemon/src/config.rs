@@ -703,13 +703,17 @@ impl DaemonConfig {
         Nanos(1_000_000_000 / u64::from(self.cycle.rate_hz.max(1)))
     }
 
-    /// The actuation delay the controller pairs: `controller.actuation_delay_cycles`, else 0 on
-    /// every backend. Not 1 on CAN yet: it fixed TDCIM over the socketpair at 1 kHz, but in the
-    /// vcan VM at 25 Hz TDC got worse with it (5.9 deg and a following-error fault against
-    /// 3.6 deg), and until the drive-chain model (issue 13) explains both, a robot daemon
-    /// does not change its control law by default on a guess.
+    /// The actuation delay the controller pairs: `controller.actuation_delay_cycles`, else the
+    /// backend's: 1 on CAN (a synchronous RPDO is latched at the next SYNC, so the torque of
+    /// step k acts from step k + 1), 0 on iceoryx2 (the plant applies the command within its
+    /// period). `docs/can.md` ("Why TDCIM oscillated over CAN") has the experiment.
     pub fn actuation_delay_cycles(&self) -> u8 {
-        self.controller.actuation_delay_cycles.unwrap_or(0)
+        self.controller
+            .actuation_delay_cycles
+            .unwrap_or(match self.backend.kind {
+                BackendKind::Can => 1,
+                BackendKind::Iceoryx2 => 0,
+            })
     }
 
     /// Each joint's `inertia_kg_m2`, in joint order.
@@ -1005,6 +1009,37 @@ mbar = 0.0058
         let message = parse(&typo).unwrap_err().to_string();
         assert!(message.contains("unknown field `vendor`"), "{message}");
         assert!(message.contains("vendor_id"), "{message}");
+    }
+
+    #[test]
+    fn the_actuation_delay_defaults_to_the_backend_s_and_an_explicit_value_wins() {
+        let config_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+        let shm = DaemonConfig::load(&config_dir.join("paper-scara.toml")).unwrap();
+        assert_eq!(shm.actuation_delay_cycles(), 0);
+        assert_eq!(shm.controller_config().actuation_delay_cycles, 0);
+        let can_text = std::fs::read_to_string(config_dir.join("paper-scara-can.toml")).unwrap();
+        let can = parse(&can_text).unwrap();
+        assert_eq!(can.controller_config().actuation_delay_cycles, 1);
+        // Without the key, CAN still pairs one period (synchronous RPDOs).
+        let implicit: String = can_text
+            .lines()
+            .filter(|line| !line.starts_with("actuation_delay_cycles"))
+            .map(|line| format!("{line}\n"))
+            .collect();
+        assert!(
+            parse(&implicit)
+                .unwrap()
+                .controller
+                .actuation_delay_cycles
+                .is_none()
+        );
+        assert_eq!(parse(&implicit).unwrap().actuation_delay_cycles(), 1);
+        let explicit = implicit.replacen(
+            "[controller]\n",
+            "[controller]\nactuation_delay_cycles = 0\n",
+            1,
+        );
+        assert_eq!(parse(&explicit).unwrap().actuation_delay_cycles(), 0);
     }
 
     #[test]

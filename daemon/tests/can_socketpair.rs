@@ -570,9 +570,23 @@ fn circle_over_can(
 }
 
 #[test]
-fn the_rt_loop_tracks_the_scara_circle_over_can() {
-    let run = circle_over_can(tdcim_control::ControllerKind::Tdc, 250, &|_| {});
-    // The circle's joint motion is ~0.05 rad; the encoder count is 1.5e-4 rad.
+fn the_rt_loop_tracks_the_scara_circle_over_can_with_tdcim() {
+    // TDCIM as the shipped CAN configuration runs it: the delay estimate paired with the
+    // synchronous RPDO's extra period. The circle's joint motion is ~0.05 rad; the encoder
+    // count is 1.5e-4 rad.
+    let run = circle_over_can(tdcim_control::ControllerKind::Tdcim, 1000, &|config| {
+        config.actuation_delay_cycles = 1
+    });
+    for error_rad in run.max_error_rad {
+        assert!(error_rad < 1e-3, "max tracking error {error_rad} rad");
+    }
+}
+
+#[test]
+fn tdc_tracks_the_scara_circle_over_can_as_the_comparison_case() {
+    let run = circle_over_can(tdcim_control::ControllerKind::Tdc, 250, &|config| {
+        config.actuation_delay_cycles = 1
+    });
     for error_rad in run.max_error_rad {
         assert!(error_rad < 1e-2, "max tracking error {error_rad} rad");
     }

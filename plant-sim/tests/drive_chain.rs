@@ -201,3 +201,109 @@ fn the_actuation_delay_unpaired_is_what_makes_tdcim_diverge() {
         );
     }
 }
+
+/// The shipped scenario (whole chain, controller paired, d = 1) with `controller_extra`
+/// added to `[controller]` and the drive's velocity set to `drive_velocity`.
+fn estimator_variant(controller_extra: &str, drive_velocity: &str) -> Scenario {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-scara-can.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let from_controller = "accel_source = \"velocity\"\n";
+    let from_drive = "velocity = { mode = \"ideal\" }\nactuation_delay_cycles = 1\ncurrent";
+    assert_eq!(text.matches(from_controller).count(), 1);
+    assert_eq!(text.matches(from_drive).count(), 1);
+    let text = text.replace(from_controller, controller_extra).replace(
+        from_drive,
+        &format!("velocity = {drive_velocity}\nactuation_delay_cycles = 1\ncurrent"),
+    );
+    Scenario::parse(&path, &text).unwrap()
+}
+
+#[test]
+fn estimators_side_by_side_on_the_shipped_chain() {
+    let velocities = [
+        ("ideal", "{ mode = \"ideal\" }"),
+        ("difference", "{ mode = \"difference\" }"),
+        (
+            "filtered 200 Hz",
+            "{ mode = \"filtered_difference\", cutoff_hz = 200.0 }",
+        ),
+    ];
+    let estimators = [
+        ("q'' from q' (shipped)", "accel_source = \"velocity\"\n"),
+        (
+            "q'' from q (2nd difference)",
+            "accel_source = \"position\"\n",
+        ),
+        (
+            "q'' low-pass 200 Hz",
+            "accel_source = \"velocity\"\naccel_cutoff_hz = 200.0\n",
+        ),
+        (
+            "q'' low-pass 50 Hz",
+            "accel_source = \"velocity\"\naccel_cutoff_hz = 50.0\n",
+        ),
+        (
+            "Hhat low-pass 200 Hz",
+            "accel_source = \"velocity\"\ntde_cutoff_hz = 200.0\n",
+        ),
+        (
+            "Hhat low-pass 50 Hz",
+            "accel_source = \"velocity\"\ntde_cutoff_hz = 50.0\n",
+        ),
+    ];
+    print!("| estimator |");
+    for (name, _) in velocities {
+        print!(" drive velocity {name}: TDC | TDCIM |");
+    }
+    println!();
+    println!("|---|---|---|---|---|---|---|");
+    let mut shipped = [[None; 2]; 2];
+    let mut difference_hhat_200 = [[None; 2]; 2];
+    let mut best_tdcim_deg = [f64::INFINITY; 2];
+    for (estimator, extra) in estimators {
+        print!("| {estimator} |");
+        for (velocity_idx, (_, velocity)) in velocities.iter().enumerate() {
+            let errors = errors_deg(&estimator_variant(extra, velocity));
+            print!(
+                " {} / {} | {} / {} |",
+                cell(errors[0][0]),
+                cell(errors[0][1]),
+                cell(errors[1][0]),
+                cell(errors[1][1])
+            );
+            if velocity_idx == 1 && estimator == "Hhat low-pass 200 Hz" {
+                difference_hhat_200 = errors;
+            }
+            if velocity_idx == 0 {
+                if estimator.ends_with("(shipped)") {
+                    shipped = errors;
+                }
+                for joint_idx in 0..2 {
+                    best_tdcim_deg[joint_idx] = best_tdcim_deg[joint_idx]
+                        .min(errors[1][joint_idx].unwrap_or(f64::INFINITY));
+                }
+            }
+        }
+        println!();
+    }
+    // The shipped estimator with the drive's own velocity (TPDO2) is within 1.5x of the best
+    // one on TDCIM, and TDCIM keeps at most half of TDC's error.
+    for joint_idx in 0..2 {
+        let tdcim_deg = shipped[1][joint_idx].unwrap();
+        assert!(
+            tdcim_deg <= 1.5 * best_tdcim_deg[joint_idx],
+            "joint {joint_idx}: {tdcim_deg}"
+        );
+        assert!(tdcim_deg <= 0.5 * shipped[0][joint_idx].unwrap());
+        // A drive whose velocity is its count difference per SYNC (0.15 rad/s steps) needs
+        // the estimate filtered: `tde_cutoff_hz = 200` keeps TDCIM at half TDC's error.
+        let (tdc_deg, tdcim_deg) = (
+            difference_hhat_200[0][joint_idx].unwrap(),
+            difference_hhat_200[1][joint_idx].unwrap(),
+        );
+        assert!(
+            tdcim_deg <= 0.5 * tdc_deg,
+            "joint {joint_idx}: {tdcim_deg} / {tdc_deg}"
+        );
+    }
+}

@@ -52,13 +52,26 @@ fn pair() -> (CanSocket, CanSocket) {
 /// The drive chain and the controller's view of it, as one experiment sets them.
 #[derive(Clone, Debug)]
 struct Chain {
+    /// The scenario file, relative to the repository.
+    file: &'static str,
     /// Replacements applied to the scenario's text (`from`, `to`), each found exactly once.
     edits: Vec<(&'static str, String)>,
 }
 
 impl Chain {
     fn shipped() -> Chain {
-        Chain { edits: Vec::new() }
+        Chain {
+            file: SCENARIO,
+            edits: Vec::new(),
+        }
+    }
+
+    /// The issue-13 reproduction: pure inertias without friction behind the same chain.
+    fn rigid() -> Chain {
+        Chain {
+            file: "scenarios/rigid-circle-can.toml",
+            edits: Vec::new(),
+        }
     }
 
     fn with(mut self, from: &'static str, to: impl Into<String>) -> Chain {
@@ -67,10 +80,10 @@ impl Chain {
     }
 
     fn scenario(&self) -> Scenario {
-        let path = repo_path(SCENARIO);
+        let path = repo_path(self.file);
         let mut text = std::fs::read_to_string(&path).unwrap();
         for (from, to) in &self.edits {
-            assert_eq!(text.matches(from).count(), 1, "{from:?} in {SCENARIO}");
+            assert_eq!(text.matches(from).count(), 1, "{from:?} in {}", self.file);
             text = text.replace(from, to);
         }
         Scenario::parse(&path, &text).unwrap()
@@ -116,7 +129,7 @@ fn circle_over_can(kind: ControllerKind, chain: &Chain) -> CircleRun {
         std::process::id(),
         kind.name()
     ));
-    let mut text = std::fs::read_to_string(repo_path(SCENARIO)).unwrap();
+    let mut text = std::fs::read_to_string(repo_path(chain.file)).unwrap();
     for (from, to) in &chain.edits {
         text = text.replace(from, to);
     }
@@ -246,6 +259,11 @@ fn circle_over_can(kind: ControllerKind, chain: &Chain) -> CircleRun {
         rt_loop.totals().sensor_misses
     );
     assert!(fault.is_none(), "{fault:?}");
+    assert_eq!(
+        rt_loop.totals().sensor_misses,
+        0,
+        "lockstep misses no frame"
+    );
     assert!(
         matches!(state, State::Running | State::Ready),
         "state {state:?}"
@@ -267,16 +285,99 @@ const CONTROLLER_DELAY_1: &str =
     "# Synchronous RPDOs: the torque computed from SYNC k acts from SYNC k+1 (docs/can.md).
 actuation_delay_cycles = 1";
 
+fn assert_predicted(kind: ControllerKind, run: &CircleRun) {
+    for joint_idx in 0..2 {
+        let ratio = run.can_max_error_rad[joint_idx] / run.offline_max_error_rad[joint_idx];
+        assert!(
+            (1.0 / 1.5..=1.5).contains(&ratio),
+            "joint {joint_idx}: {} over CAN {:.3e} rad, offline chain {:.3e} rad: ratio {ratio:.3}",
+            kind.name(),
+            run.can_max_error_rad[joint_idx],
+            run.offline_max_error_rad[joint_idx]
+        );
+    }
+}
+
 #[test]
-#[ignore = "exploration"]
-fn explore() {
-    for chain in [
-        Chain::shipped(),
-        Chain::shipped().with(CONTROLLER_DELAY_1, "actuation_delay_cycles = 0"),
-    ] {
-        for kind in [ControllerKind::Tdc, ControllerKind::Tdcim] {
-            let run = circle_over_can(kind, &chain);
-            println!("{:?}", run);
+fn tdcim_over_can_has_at_most_half_tdc_s_error_as_the_offline_chain_predicts() {
+    let tdcim = circle_over_can(ControllerKind::Tdcim, &Chain::shipped());
+    let tdc = circle_over_can(ControllerKind::Tdc, &Chain::shipped());
+    assert_predicted(ControllerKind::Tdcim, &tdcim);
+    assert_predicted(ControllerKind::Tdc, &tdc);
+    for joint_idx in 0..2 {
+        let (tdcim_rad, tdc_rad) = (
+            tdcim.can_max_error_rad[joint_idx],
+            tdc.can_max_error_rad[joint_idx],
+        );
+        assert!(
+            tdcim_rad <= 0.5 * tdc_rad,
+            "joint {joint_idx}: TDCIM {tdcim_rad:.3e} rad against TDC {tdc_rad:.3e} rad"
+        );
+    }
+}
+
+#[test]
+fn tdcim_unaware_of_the_actuation_delay_diverges_on_rigid_joints_over_can_as_offline() {
+    // Issue 13's reproduction, kept: the paper's law (d = 0) pairs the measured acceleration
+    // with the torque of one cycle too late; nothing but the controller damps pure inertias.
+    let unaware = circle_over_can(
+        ControllerKind::Tdcim,
+        &Chain::rigid().with(CONTROLLER_DELAY_1, "actuation_delay_cycles = 0"),
+    );
+    assert!(
+        unaware.can_max_error_rad[1] > 0.1,
+        "elbow {:.3e} rad",
+        unaware.can_max_error_rad[1]
+    );
+    // The offline chain shows the same divergence.
+    assert!(unaware.offline_max_error_rad[1] > 0.1);
+    let paired = circle_over_can(ControllerKind::Tdcim, &Chain::rigid());
+    assert_predicted(ControllerKind::Tdcim, &paired);
+    // Paired, TDCIM tracks to within a few encoder counts (1.5e-4 rad).
+    for error_rad in paired.can_max_error_rad {
+        assert!(error_rad < 1e-3, "{error_rad:.3e} rad");
+    }
+}
+
+#[test]
+#[ignore = "the docs/can.md sweep: cargo test --release -p tdcim-tests --test can_chain sweep -- --ignored --nocapture"]
+fn sweep_encoder_torque_resolution_and_rate() {
+    println!(
+        "| motor encoder | torque step | rate | TDC max, CAN (offline) | TDCIM max, CAN (offline) |"
+    );
+    println!("|---|---|---|---|---|");
+    // 0.1 per mille of 3000 mNm is 1 per mille of 300 mNm (the wire carries whole per mille).
+    for (bits, counts) in [(12, 4096u32), (17, 131_072), (20, 1_048_576)] {
+        for (step, rated_mnm) in [("1 ‰", 3000u32), ("0.1 ‰", 300)] {
+            for (rate_hz, period_line) in [(250, "period_s = 0.004"), (1000, "period_s = 0.001")] {
+                let chain = Chain::shipped()
+                    .with(
+                        "counts_per_motor_rev = 4096",
+                        format!("counts_per_motor_rev = {counts}"),
+                    )
+                    .with(
+                        "rated_torque_mnm = 3000",
+                        format!("rated_torque_mnm = {rated_mnm}"),
+                    )
+                    .with("period_s = 0.001", period_line);
+                let cells: Vec<String> = [ControllerKind::Tdc, ControllerKind::Tdcim]
+                    .iter()
+                    .map(|&kind| {
+                        let run = circle_over_can(kind, &chain);
+                        format!(
+                            "{:.4}° / {:.4}° ({:.4}° / {:.4}°)",
+                            run.can_max_error_rad[0].to_degrees(),
+                            run.can_max_error_rad[1].to_degrees(),
+                            run.offline_max_error_rad[0].to_degrees(),
+                            run.offline_max_error_rad[1].to_degrees(),
+                        )
+                    })
+                    .collect();
+                println!(
+                    "| {bits} bit × 10 | {step} | {rate_hz} Hz | {} | {} |",
+                    cells[0], cells[1]
+                );
+            }
         }
     }
 }
