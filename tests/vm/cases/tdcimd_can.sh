@@ -2,7 +2,8 @@
 # tests/vm/cases/tdcimd_can.sh: vcan cases for tdcimd's CAN backend (`[backend] kind = "can"`),
 # sourced by tests/vm/vcan-suite.sh (which provides $iface, $plant_sim, $work, $root,
 # expect_frames, expect_none, n_lines). Each case starts its own candump, emulated drives
-# (`tdcim-plant-sim serve --can`) and tdcimd at 25 Hz ($TDCIM_VM_CAN_RATE_HZ), and stops them. No timing assertions:
+# (`tdcim-plant-sim serve --can`) and tdcimd at 25 Hz ($TDCIM_VM_CAN_RATE_HZ; the circle at
+# 250 Hz, $TDCIM_VM_CIRCLE_RATE_HZ), and stops them. No timing assertions:
 # the VM's clock is emulated; the checks are frames, bytes, states and counters.
 
 can_rate_hz=${TDCIM_VM_CAN_RATE_HZ:-25}
@@ -32,8 +33,17 @@ can_config() {
     # The scenario at the daemon's period: the drives integrate one scenario period per SYNC.
     local period_s
     period_s=$(awk -v r="$can_rate_hz" 'BEGIN { printf "%.6f", 1 / r }')
-    sed -e "s/^period_s = 0.001 .*/period_s = $period_s/" -e 's/^substeps = .*/substeps = 100/' \
-        "$root/scenarios/paper-scara-circle.toml" >"$can_dir/circle-vm.toml"
+    # The plant sub-steps stay near 50 us whatever the rate.
+    local substeps=$(( can_period_us / 50 > 20 ? can_period_us / 50 : 20 ))
+    sed -e "s/^period_s = 0.001 .*/period_s = $period_s/" -e "s/^substeps = .*/substeps = $substeps/" \
+        "$root/scenarios/paper-scara-can.toml" >"$can_dir/circle-vm.toml"
+}
+
+# can_rate RATE_HZ: the cases that follow run at RATE_HZ (configs regenerated).
+can_rate() {
+    can_rate_hz=$1
+    can_period_us=$((1000000 / can_rate_hz))
+    can_config
 }
 
 # can_start [TDCIMD ARGS...]: candump, drives and tdcimd; waits for READY (10 good cycles) and
@@ -177,8 +187,22 @@ case_extra_tdcimd_power_on() {
 
 n_lines_can() { wc -l <"$can_log"; }
 
+# The circle runs TDCIM, as the shipped CAN config does, at $TDCIM_VM_CIRCLE_RATE_HZ (250 Hz):
+# TDCIM needs a short delay L (offline on this plant it diverges at 100 Hz and below with the
+# paper's gains, docs/can.md), and 250 Hz is what TCG sustains; the other cases run at 25 Hz.
+circle_rate_hz=${TDCIM_VM_CIRCLE_RATE_HZ:-250}
+
 case_extra_tdcimd_circle() {
-    can_start --trajectory "$can_dir/circle-vm.toml" --controller tdc \
+    local suite_rate_hz=$can_rate_hz
+    can_rate "$circle_rate_hz"
+    local status=0
+    circle_case || status=1
+    can_rate "$suite_rate_hz"
+    return $status
+}
+
+circle_case() {
+    can_start --trajectory "$can_dir/circle-vm.toml" --controller tdcim \
         --telemetry-csv "$can_dir/telemetry.csv" || { can_stop; return 1; }
     local ok=0
     can_wait_log "TrajectoryDone|trajectory done" 60 || ok=1
@@ -193,12 +217,11 @@ case_extra_tdcimd_circle() {
     # A sample cycle, as candump logged it.
     can_frames | awk '$0=="080#"{n++} n==150' | head -8 | tr '\n' ' ' | sed 's/^/    cycle 150: /'
     echo
-    # Tracking error against the same scenario, controller and rate run offline in this VM
-    # (no bound on timing): at 25 Hz TDC's time-delay estimate integrates friction 40 times
-    # slower than at the paper's 1 kHz, so the offline error itself is ~4 deg; over CAN the
-    # RPDO adds one period of actuation latency and emulation adds late TPDOs.
+    # Tracking error against the same scenario (its [drive] chain included), controller and
+    # rate run offline in this VM (no bound on timing): the socketpair test shows the two
+    # bit-identical when no TPDO is late; here emulation adds late TPDOs.
     local offline_deg measured_deg
-    offline_deg=$("$plant_sim" offline "$can_dir/circle-vm.toml" --controller tdc --json |
+    offline_deg=$("$plant_sim" offline "$can_dir/circle-vm.toml" --controller tdcim --json |
         awk -F': ' '/"max_error_deg"/ { v = $2 + 0; if (v > m) m = v } END { printf "%.4f", m }')
     measured_deg=$(awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i ~ /^e_rad_/) c[++n] = i; next }
         { for (k = 1; k <= n; k++) { v = $(c[k]); if (v < 0) v = -v; if (v > m) m = v } }
