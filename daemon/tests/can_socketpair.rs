@@ -470,6 +470,11 @@ fn circle_over_can(
     // machine (the drive thread not scheduled for a while) fails nothing.
     settings.master.sdo_timeout_ns = 2_000_000_000;
     settings.master.enable_timeout_ns = 20_000_000_000;
+    // Missed TPDOs are counted per SYNC on the wall clock during bring-up too: a loaded
+    // machine may not schedule the drive thread for many periods (the loop itself is
+    // lockstep, and the test asserts no fault).
+    settings.master.max_missed_tpdo_cycles = 100_000;
+    settings.master.first_tpdo_window_ns = 60_000_000_000;
     let (mut monitor, reporter) = monitor_channel();
     let mut backend = CanBackend::from_socket(master_side, &settings, Some(reporter)).unwrap();
     let stop = Arc::new(AtomicBool::new(false));

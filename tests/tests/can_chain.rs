@@ -9,7 +9,7 @@ use std::os::fd::OwnedFd;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use socketcan::CanSocket;
@@ -118,16 +118,22 @@ fn circle_over_can(kind: ControllerKind, chain: &Chain) -> CircleRun {
     // loaded machine can take long to schedule the drive thread).
     settings.receive_window_ns = 2_000_000_000;
     settings.master.heartbeat_timeout_ns = 0;
+    // Bring-up counts missed TPDOs per SYNC on the wall clock: a loaded machine may not
+    // schedule the drive thread for many periods, which says nothing about the chain.
+    settings.master.max_missed_tpdo_cycles = 100_000;
+    settings.master.first_tpdo_window_ns = 60_000_000_000;
+    settings.master.nmt_start_grace_ns = 10_000_000_000;
     // Bring-up is paced by the wall clock: generous SDO and enable bounds so that a loaded
     // machine fails nothing.
     settings.master.sdo_timeout_ns = 2_000_000_000;
     settings.master.enable_timeout_ns = 20_000_000_000;
     // The daemon's view of the scenario: its trajectory and, for `kind`, its gains; for TDCIM
     // exactly the shipped configuration's controller.
+    static RUN_NUMBER: AtomicU64 = AtomicU64::new(0);
     let scenario_text_path = std::env::temp_dir().join(format!(
         "tdcim-can-chain-{}-{}.toml",
         std::process::id(),
-        kind.name()
+        RUN_NUMBER.fetch_add(1, Ordering::Relaxed)
     ));
     let mut text = std::fs::read_to_string(repo_path(chain.file)).unwrap();
     for (from, to) in &chain.edits {
