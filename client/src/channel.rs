@@ -1,7 +1,7 @@
 //! The daemon's command channel from the client side: opens `CONTROL_SERVICE`
 //! (request-response `ClientRequest` → `ClientResponse`), sends one request at a time and waits
 //! for its answer with a timeout; chunked trajectory upload. Failures map to the exit codes
-//! (rejected → 2, unreachable → 3).
+//! (rejected input → 2; refused in the daemon's state, busy or internal → 1; unreachable → 3).
 
 use std::time::{Duration, Instant};
 
@@ -12,7 +12,7 @@ use tdcim_shm_types::*;
 use iceoryx2::service::builder::request_response::RequestResponseOpenError;
 use iceoryx2::service::port_factory::client::ClientCreateError;
 
-use crate::exit::{Failure, fail_busy, fail_rejected, fail_unreachable};
+use crate::exit::{Failure, fail_busy, fail_refused, fail_rejected, fail_unreachable};
 use crate::trajfile::TrajFile;
 
 /// A connection to tdcimd's command channel.
@@ -185,7 +185,10 @@ impl Daemon {
         }
     }
 
-    /// Like [`Self::call`], but a rejection becomes an exit-code-2 error naming the reason.
+    /// Like [`Self::call`], but a rejection becomes an error naming the reason: exit 2 for a
+    /// rejected request (bad argument, trajectory, sequence, capacity), exit 1 for one refused
+    /// in the daemon's current state (`invalid-state`: start while running, reset without a
+    /// fault), for `busy` and for `internal`.
     pub fn call_accepted(&mut self, request: ClientRequest) -> anyhow::Result<ClientResponse> {
         let response = self.call(request)?;
         if response.is_accepted() {
@@ -198,11 +201,17 @@ impl Daemon {
                     response.message()
                 )));
             }
-            Err(fail_rejected(format!(
+            let message = format!(
                 "{kind_name} rejected ({}): {}",
                 reject_name(response.reject_code),
                 response.message()
-            )))
+            );
+            // Not now (the daemon's state) or not this daemon (internal) is exit 1; the request
+            // itself being wrong is exit 2.
+            match response.reject_code {
+                REJECT_INVALID_STATE | REJECT_INTERNAL => Err(fail_refused(message)),
+                _ => Err(fail_rejected(message)),
+            }
         }
     }
 

@@ -1,12 +1,13 @@
-//! Exit codes and the error type that carries them: 0 success, 1 other failure (including a
-//! busy daemon), 2 rejected input (by the client's own checks or by the daemon), 3 daemon
-//! unreachable (no daemon serves the instance).
+//! Exit codes and the error type that carries them: 0 success, 1 other failure (a busy daemon,
+//! or a valid request refused in the daemon's current state: start while running, reset
+//! without a fault), 2 rejected input (by the client's own checks or by the daemon: the input
+//! itself is wrong, whatever the state), 3 daemon unreachable (no daemon serves the instance).
 
 use std::fmt;
 
 /// Exit code: success.
 pub const EXIT_OK: i32 = 0;
-/// Exit code: any other failure (I/O, internal).
+/// Exit code: any other failure (I/O, internal, busy, refused in the daemon's state).
 pub const EXIT_FAILURE: i32 = 1;
 /// Exit code: the input was rejected (bad file, bad arguments, daemon said no).
 pub const EXIT_REJECTED: i32 = 2;
@@ -76,6 +77,17 @@ pub fn fail_rejected(message: impl Into<String>) -> anyhow::Error {
 /// slots full, no answer in time while its server is up, `REJECT_BUSY`): the message says
 /// "busy", never "not running".
 pub fn fail_busy(message: impl Into<String>) -> anyhow::Error {
+    Failure {
+        code: EXIT_FAILURE,
+        message: message.into(),
+    }
+    .into()
+}
+
+/// An exit-code-1 error for a valid request the daemon refuses in its current state
+/// (`REJECT_INVALID_STATE`) or cannot serve (`REJECT_INTERNAL`): retrying later, in another
+/// state, may succeed; the input itself was not wrong.
+pub fn fail_refused(message: impl Into<String>) -> anyhow::Error {
     Failure {
         code: EXIT_FAILURE,
         message: message.into(),

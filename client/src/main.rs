@@ -3,7 +3,8 @@
 //! streaming, dump), live telemetry (`watch`, `record`), the paper's figures (`plot`) and the
 //! end-to-end `demo`.
 //!
-//! Exit codes: 0 success, 1 other failure, 2 rejected input, 3 daemon unreachable. Every
+//! Exit codes: 0 success, 1 other failure (busy, or refused in the daemon's state), 2 rejected
+//! input, 3 daemon unreachable. Every
 //! command takes `--json` for machine-readable output.
 #![forbid(unsafe_code)]
 
@@ -39,7 +40,8 @@ use crate::trajfile::{Format, Target, TrajFile};
     long_about = "Operator tool for tdcimd.\n\nFirst run: `tdcim-client demo` starts the plant \
                   simulator and the daemon for the paper's SCARA, runs the circle with TDC and \
                   TDCIM and prints the Table III analogue.\n\nExit codes: 0 success, 1 other \
-                  failure, 2 rejected input, 3 daemon unreachable."
+                  failure (busy, or refused in the daemon's state, e.g. start while running), \
+                  2 rejected input, 3 daemon unreachable."
 )]
 struct Cli {
     /// Daemon instance (service prefix; empty for the default instance).

@@ -237,7 +237,7 @@ fn serve_commands(instance: &str, stop: Arc<AtomicBool>) -> std::thread::JoinHan
 }
 
 #[test]
-fn upload_is_chunked_and_daemon_rejections_exit_2() {
+fn upload_is_chunked_and_a_start_refused_in_the_daemons_state_exits_1() {
     let dir = TempDir::new("client-upload");
     let instance = unique_instance("upload");
     let stop = Arc::new(AtomicBool::new(false));
@@ -256,8 +256,9 @@ fn upload_is_chunked_and_daemon_rejections_exit_2() {
     assert!(output.status.success(), "{}", stderr(&output));
     let answer: serde_json::Value = serde_json::from_slice(&output.stdout).expect("json");
     assert_eq!(answer["trajectory_id"], 7);
+    // Refused in the daemon's state (invalid-state), not a wrong input: exit 1, not 2.
     let output = run(&["start", "--instance", &instance, "--id", "7"]);
-    assert_eq!(output.status.code(), Some(2));
+    assert_eq!(output.status.code(), Some(1));
     assert!(
         stderr(&output)
             .contains("start rejected (invalid-state): start is not allowed in state fault"),

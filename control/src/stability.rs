@@ -365,7 +365,7 @@ impl core::fmt::Display for InertiaBoundError {
             "mbar {} with inertia_kg_m2 [{min}, {max}]: || I - M^-1 Mbar ||_2 = {:.4} is not \
              below 1 (the time-delay estimate is not stable for every inertia in the range; \
              bound 0 < mbar < {} = 2 x the smallest inertia)",
-            self.mbar,
+            crate::config::Compact(self.mbar),
             self.norm,
             2.0 * min
         )

@@ -930,7 +930,12 @@ impl ServerState {
                 ))
             }
             RequestKind::SetParams => {
-                let config = self.merge_params(request)?;
+                let config = merge_params(
+                    &self.config,
+                    self.upload.joint_names(),
+                    &self.inertia_ranges,
+                    request,
+                )?;
                 self.push(ends, RtCommand::SetParams(config))?;
                 self.config = config;
                 Ok(format!("parameters applied ({})", config.kind.name()))
@@ -1307,89 +1312,126 @@ impl ServerState {
         }
         Ok(String::new())
     }
+}
 
-    fn merge_params(&self, request: &ClientRequest) -> Result<ControllerConfig, (u32, String)> {
-        let mask = request.param_mask;
-        if mask == 0 {
-            return Err((
-                REJECT_INVALID_ARGUMENT,
-                "param_mask is 0: nothing to change".into(),
-            ));
-        }
-        let joint_fields = PARAM_MBAR | PARAM_KD | PARAM_KP | PARAM_TORQUE_LIMIT;
-        if mask & joint_fields != 0 && request.header.n_joints as usize != self.n_joints {
-            return Err((
-                REJECT_INVALID_ARGUMENT,
-                format!(
-                    "the request carries {} joints, the daemon drives {}",
-                    request.header.n_joints, self.n_joints
-                ),
-            ));
-        }
-        let params = &request.params;
-        let mut config = self.config;
-        for joint_idx in 0..self.n_joints {
-            let joint = &mut config.joints[joint_idx];
-            if mask & PARAM_MBAR != 0 {
-                joint.mbar = params.mbar[joint_idx];
-            }
-            if mask & PARAM_KD != 0 {
-                joint.kd = params.kd_per_s[joint_idx];
-            }
-            if mask & PARAM_KP != 0 {
-                joint.kp = params.kp_per_s2[joint_idx];
-            }
-            if mask & PARAM_TORQUE_LIMIT != 0 {
-                joint.torque_limit_nm = params.torque_limit_nm[joint_idx];
-            }
-        }
-        if mask & PARAM_TDE_CUTOFF != 0 {
-            config.tde_cutoff_hz = if params.tde_cutoff_hz == 0.0 {
-                None
-            } else {
-                Some(params.tde_cutoff_hz)
-            };
-        }
-        if mask & PARAM_CONTROLLER != 0 {
-            config.kind = match params.controller {
-                CONTROLLER_PD => ControllerKind::Pd,
-                CONTROLLER_TDC => ControllerKind::Tdc,
-                CONTROLLER_TDCIM => ControllerKind::Tdcim,
-                other => {
-                    return Err((
-                        REJECT_INVALID_ARGUMENT,
-                        format!(
-                            "controller {other} is unknown, expected 0 (pd), 1 (tdc) or 2 (tdcim)"
-                        ),
-                    ));
-                }
-            };
-        }
-        config
-            .validate()
-            .map_err(|error| (REJECT_INVALID_ARGUMENT, error.to_string()))?;
-        // Checked before anything is applied: gains that cannot be stable at this rate.
-        tdcim_control::stability::check_rate_bounds(&config).map_err(|error| {
-            let name = self
-                .upload
-                .joint_names()
-                .get(error.joint_idx())
-                .map_or("?", String::as_str);
-            (REJECT_INVALID_ARGUMENT, format!("joint {name}: {error}"))
-        })?;
-        // And Mbar against the plant's inertia range, where the configuration gives one.
-        tdcim_control::stability::check_inertia_ranges(&config, &self.inertia_ranges).map_err(
-            |error| {
-                let name = self
-                    .upload
-                    .joint_names()
-                    .get(error.joint_idx)
-                    .map_or("?", String::as_str);
-                (REJECT_INVALID_ARGUMENT, format!("joint {name}: {error}"))
-            },
-        )?;
-        Ok(config)
+/// The `PARAM_*` bits a `SetParams` may carry; any other bit is refused (a newer client's
+/// field that this daemon would silently ignore).
+pub const KNOWN_PARAM_BITS: u32 =
+    PARAM_MBAR | PARAM_KD | PARAM_KP | PARAM_TORQUE_LIMIT | PARAM_TDE_CUTOFF | PARAM_CONTROLLER;
+
+/// `SetParams`: `current` with the fields of `request.param_mask` replaced, checked whole
+/// before anything is applied (`ControllerConfig::validate`: `mbar` finite and > 0, gains
+/// finite and >= 0, torque limits > 0, cut-off finite and > 0; then
+/// `stability::check_rate_bounds`: `0 < kd dt < 2`, `0 <= kp dt^2 < 4 - 2 kd dt`; then, for
+/// TDC and TDCIM, `stability::check_inertia_ranges`: `0 < mbar < 2 min` of each joint's
+/// `inertia_ranges` entry, where the configuration gives one). A refusal
+/// is `REJECT_INVALID_ARGUMENT` with a message naming the joint (by `joint_names`), the
+/// parameter, its value and the bound. Pure: the gateway calls it, tests call it directly.
+pub fn merge_params(
+    current: &ControllerConfig,
+    joint_names: &[String],
+    inertia_ranges: &[Option<[f64; 2]>],
+    request: &ClientRequest,
+) -> Result<ControllerConfig, (u32, String)> {
+    let n_joints = current.n_joints.min(MAX_JOINTS);
+    let joint_name = |joint_idx: usize| -> &str {
+        joint_names.get(joint_idx).map_or("?", String::as_str)
+    };
+    let mask = request.param_mask;
+    if mask == 0 {
+        return Err((
+            REJECT_INVALID_ARGUMENT,
+            "param_mask is 0: nothing to change".into(),
+        ));
     }
+    if mask & !KNOWN_PARAM_BITS != 0 {
+        return Err((
+            REJECT_INVALID_ARGUMENT,
+            format!(
+                "param_mask {mask:#x} has unknown bits {:#x} (known: {KNOWN_PARAM_BITS:#x}); \
+                 nothing applied",
+                mask & !KNOWN_PARAM_BITS
+            ),
+        ));
+    }
+    let joint_fields = PARAM_MBAR | PARAM_KD | PARAM_KP | PARAM_TORQUE_LIMIT;
+    if mask & joint_fields != 0 && request.header.n_joints as usize != n_joints {
+        return Err((
+            REJECT_INVALID_ARGUMENT,
+            format!(
+                "the request carries {} joints, the daemon drives {n_joints}",
+                request.header.n_joints
+            ),
+        ));
+    }
+    let params = &request.params;
+    let mut config = *current;
+    for joint_idx in 0..n_joints {
+        let joint = &mut config.joints[joint_idx];
+        if mask & PARAM_MBAR != 0 {
+            joint.mbar = params.mbar[joint_idx];
+        }
+        if mask & PARAM_KD != 0 {
+            joint.kd = params.kd_per_s[joint_idx];
+        }
+        if mask & PARAM_KP != 0 {
+            joint.kp = params.kp_per_s2[joint_idx];
+        }
+        if mask & PARAM_TORQUE_LIMIT != 0 {
+            joint.torque_limit_nm = params.torque_limit_nm[joint_idx];
+        }
+    }
+    if mask & PARAM_TDE_CUTOFF != 0 {
+        config.tde_cutoff_hz = if params.tde_cutoff_hz == 0.0 {
+            None
+        } else {
+            Some(params.tde_cutoff_hz)
+        };
+    }
+    if mask & PARAM_CONTROLLER != 0 {
+        config.kind = match params.controller {
+            CONTROLLER_PD => ControllerKind::Pd,
+            CONTROLLER_TDC => ControllerKind::Tdc,
+            CONTROLLER_TDCIM => ControllerKind::Tdcim,
+            other => {
+                return Err((
+                    REJECT_INVALID_ARGUMENT,
+                    format!("controller {other} is unknown, expected 0 (pd), 1 (tdc) or 2 (tdcim)"),
+                ));
+            }
+        };
+    }
+    config.validate().map_err(|error| {
+        let message = match error {
+            // "joint 0: mbar = -1 is invalid, …" names the joint by its index; say its name.
+            tdcim_control::ConfigError::Gain { joint_idx, .. } => {
+                let text = error.to_string();
+                let prefix = format!("joint {joint_idx}: ");
+                format!(
+                    "joint {}: {}",
+                    joint_name(joint_idx),
+                    text.strip_prefix(&prefix).unwrap_or(&text)
+                )
+            }
+            other => other.to_string(),
+        };
+        (REJECT_INVALID_ARGUMENT, message)
+    })?;
+    // Checked before anything is applied: gains that cannot be stable at this rate.
+    tdcim_control::stability::check_rate_bounds(&config).map_err(|error| {
+        (
+            REJECT_INVALID_ARGUMENT,
+            format!("joint {}: {error}", joint_name(error.joint_idx())),
+        )
+    })?;
+    // And Mbar against the plant's inertia range, where the configuration gives one.
+    tdcim_control::stability::check_inertia_ranges(&config, inertia_ranges).map_err(|error| {
+        (
+            REJECT_INVALID_ARGUMENT,
+            format!("joint {}: {error}", joint_name(error.joint_idx)),
+        )
+    })?;
+    Ok(config)
 }
 
 /// The daemon state as the gateway sees it (for messages).

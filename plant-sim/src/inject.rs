@@ -8,6 +8,9 @@
 //!   velocities of frame N-1 bit for bit, as a stuck encoder or bridge would.
 //! - `disturbance-nm=J:T@N[+D]`: T Nm are added to joint J's applied torque while frames N ..
 //!   N+D (default D = 500) are the newest.
+//! - `pause-at=N` (lockstep): the plant stops itself (`SIGSTOP`) just before it publishes
+//!   frame N, so a test freezes the loop at a known cycle, acts, and resumes it (`SIGCONT`);
+//!   the simulated clock does not move meanwhile, so the run is otherwise unchanged.
 
 use tdcim_control::MAX_JOINTS;
 use tdcim_shm_types::SensorFrame;
@@ -37,6 +40,11 @@ pub enum Injection {
         at: u64,
         /// Number of frames.
         frames: u64,
+    },
+    /// The plant stops itself before publishing frame `at` (lockstep).
+    PauseAt {
+        /// Frame number.
+        at: u64,
     },
 }
 
@@ -90,9 +98,12 @@ impl Injection {
                     frames,
                 })
             }
+            "pause-at" => Ok(Injection::PauseAt {
+                at: number(value, "pause-at")?,
+            }),
             other => Err(format!(
-                "--inject `{other}` is unknown, expected nan-at-cycle, freeze-encoder-at or \
-                 disturbance-nm"
+                "--inject `{other}` is unknown, expected nan-at-cycle, freeze-encoder-at, \
+                 disturbance-nm or pause-at"
             )),
         }
     }
@@ -135,6 +146,13 @@ impl Injector {
         }
         self.previous_q = real_q;
         self.previous_qd = real_qd;
+    }
+
+    /// Whether the plant pauses before publishing frame `seq` (`pause-at`).
+    pub fn pauses_before(&self, seq: u64) -> bool {
+        self.injections
+            .iter()
+            .any(|injection| matches!(*injection, Injection::PauseAt { at } if at == seq))
     }
 
     /// The torque to apply while frame `seq` is the newest.
@@ -181,9 +199,14 @@ mod tests {
                 frames: 500
             })
         );
+        assert_eq!(
+            Injection::parse("pause-at=1500"),
+            Ok(Injection::PauseAt { at: 1500 })
+        );
         for bad in [
             "",
             "x=1",
+            "pause-at=-1",
             "nan-at-cycle=a",
             "disturbance-nm=1:2",
             "disturbance-nm=99:1@1",

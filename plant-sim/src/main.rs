@@ -98,7 +98,7 @@ enum Command {
         #[arg(long)]
         rtt_json: Option<PathBuf>,
         /// Test only: inject a fault (nan-at-cycle=N, freeze-encoder-at=N[+D],
-        /// disturbance-nm=J:T@N[+D]); repeatable.
+        /// disturbance-nm=J:T@N[+D], pause-at=N); repeatable.
         #[arg(long, hide = true, value_parser = tdcim_plant_sim::inject::Injection::parse)]
         inject: Vec<tdcim_plant_sim::inject::Injection>,
         /// Emulate CiA 402 drives on this SocketCAN interface (e.g. vcan0) instead of iceoryx2.

@@ -348,6 +348,14 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
                             0
                         };
                     frames.fill(&measurement, &held_tau_nm, status);
+                    if frames.inject.pauses_before(frames.frame.seq) {
+                        // Test only (`--inject pause-at=N`): freeze here until SIGCONT.
+                        eprintln!(
+                            "tdcim-plant-sim serve: pausing before frame {} (inject pause-at)",
+                            frames.frame.seq
+                        );
+                        let _ = nix::sys::signal::raise(Signal::SIGSTOP);
+                    }
                     let _ = publisher.send_copy(frames.frame);
                     round_trips.published(frames.frame.seq, Instant::now());
                     last_publish_at = now;
