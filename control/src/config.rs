@@ -221,6 +221,22 @@ impl ControllerConfig {
     }
 }
 
+/// A number for a message: as `{}` prints it (`2500`, `0.03`, `NaN`, `inf`), but in exponent
+/// form beyond 1e16 or below 1e-4 in magnitude (`1e308`, not 309 digits).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Compact(pub f64);
+
+impl fmt::Display for Compact {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let magnitude = self.0.abs();
+        if magnitude.is_finite() && magnitude != 0.0 && !(1e-4..1e16).contains(&magnitude) {
+            write!(f, "{:e}", self.0)
+        } else {
+            write!(f, "{}", self.0)
+        }
+    }
+}
+
 /// Why a configuration was refused.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum ConfigError {
@@ -277,19 +293,22 @@ impl fmt::Display for ConfigError {
                 };
                 write!(
                     f,
-                    "joint {joint_idx}: {field} = {value} is invalid, expected {allowed}"
+                    "joint {joint_idx}: {field} = {} is invalid, expected {allowed}",
+                    Compact(*value)
                 )
             }
             ConfigError::Cutoff { cutoff_hz } => {
                 write!(
                     f,
-                    "tde_cutoff_hz = {cutoff_hz} is invalid, expected a finite number > 0"
+                    "tde_cutoff_hz = {} is invalid, expected a finite number > 0",
+                    Compact(*cutoff_hz)
                 )
             }
             ConfigError::AccelCutoff { cutoff_hz } => {
                 write!(
                     f,
-                    "accel_cutoff_hz = {cutoff_hz} is invalid, expected a finite number > 0"
+                    "accel_cutoff_hz = {} is invalid, expected a finite number > 0",
+                    Compact(*cutoff_hz)
                 )
             }
             ConfigError::ActuationDelay { cycles } => {

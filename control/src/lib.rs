@@ -19,7 +19,7 @@ pub mod stability;
 pub mod trajectory;
 
 pub use config::{
-    AccelSource, ConfigError, ControllerConfig, ControllerKind, JointGains,
+    AccelSource, Compact, ConfigError, ControllerConfig, ControllerKind, JointGains,
     MAX_ACTUATION_DELAY_CYCLES, TdcimForm,
 };
 pub use controller::{Controller, Diagnostics, StepInput, StepOutput, StepStatus};

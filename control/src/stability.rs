@@ -219,21 +219,25 @@ impl RateBoundError {
 
 impl core::fmt::Display for RateBoundError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        use crate::config::Compact;
         match *self {
             RateBoundError::Kd { kd, rate_hz, .. } => {
                 let product = kd / rate_hz;
+                let (kd, rate) = (Compact(kd), Compact(rate_hz));
                 if product <= 0.0 {
                     write!(
                         f,
-                        "kd {kd} with {rate_hz} Hz: kd*dt = {product} must be > 0 (without \
-                         damping the error never decays and a stop never reaches rest)"
+                        "kd {kd} with {rate} Hz: kd*dt = {} must be > 0 (without damping the \
+                         error never decays and a stop never reaches rest)",
+                        Compact(product)
                     )
                 } else {
                     write!(
                         f,
-                        "kd {kd} with {rate_hz} Hz: kd*dt = {product} exceeds 2.0 (the sampled \
-                         error dynamics is unstable; bound kd < {})",
-                        2.0 * rate_hz
+                        "kd {kd} with {rate} Hz: kd*dt = {} exceeds 2.0 (the sampled error \
+                         dynamics is unstable; bound kd < {})",
+                        Compact(product),
+                        Compact(2.0 * rate_hz)
                     )
                 }
             }
@@ -244,10 +248,14 @@ impl core::fmt::Display for RateBoundError {
                 let bound = 4.0 - 2.0 * kd * dt;
                 write!(
                     f,
-                    "kp {kp} with {rate_hz} Hz and kd {kd}: kp*dt^2 = {} exceeds 4 - 2*kd*dt = \
-                     {bound} (the sampled error dynamics is unstable; bound kp < {})",
-                    kp * dt * dt,
-                    bound / (dt * dt)
+                    "kp {} with {} Hz and kd {}: kp*dt^2 = {} exceeds 4 - 2*kd*dt = {} (the \
+                     sampled error dynamics is unstable; bound kp < {})",
+                    Compact(kp),
+                    Compact(rate_hz),
+                    Compact(kd),
+                    Compact(kp * dt * dt),
+                    Compact(bound),
+                    Compact(bound / (dt * dt))
                 )
             }
         }
