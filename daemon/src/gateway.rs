@@ -1334,9 +1334,8 @@ pub fn merge_params(
     request: &ClientRequest,
 ) -> Result<ControllerConfig, (u32, String)> {
     let n_joints = current.n_joints.min(MAX_JOINTS);
-    let joint_name = |joint_idx: usize| -> &str {
-        joint_names.get(joint_idx).map_or("?", String::as_str)
-    };
+    let joint_name =
+        |joint_idx: usize| -> &str { joint_names.get(joint_idx).map_or("?", String::as_str) };
     let mask = request.param_mask;
     if mask == 0 {
         return Err((

@@ -304,7 +304,8 @@ impl ChildGuard {
     /// Whether it is stopped by a signal (state `T` in `/proc/<pid>/stat`), as a plant that
     /// paused itself (`--inject pause-at=N`) is.
     pub fn is_stopped(&self) -> bool {
-        let stat = std::fs::read_to_string(format!("/proc/{}/stat", self.pid())).unwrap_or_default();
+        let stat =
+            std::fs::read_to_string(format!("/proc/{}/stat", self.pid())).unwrap_or_default();
         // The state follows the command name in parentheses, which may contain spaces.
         stat.rsplit_once(')')
             .is_some_and(|(_, rest)| rest.trim_start().starts_with('T'))

@@ -207,7 +207,8 @@ fn fire(storm: &[Expect], instance: &str) {
 /// The trajectory files of the storm, in `dir`. `q0` is where the arm is (the circle's start).
 fn files(dir: &Path, q0: [f64; 2]) -> Vec<(&'static str, PathBuf)> {
     let (s, e) = (q0[0], q0[1]);
-    let texts: Vec<(&str, Vec<u8>)> = vec![
+    let texts: Vec<(&str, Vec<u8>)> =
+        vec![
         (
             "nonfinite.csv",
             format!("t,shoulder,elbow\n0,{s},{e}\n1,nan,{e}\n").into_bytes(),
@@ -392,7 +393,11 @@ fn stateless_storm(files: &[(&str, PathBuf)]) -> Vec<Expect> {
         // Unknown things.
         expect(&["frobnicate"], 2, &["frobnicate"]),
         expect(&["status", "--bogus"], 2, &["--bogus"]),
-        expect(&["start", "--id", "abc"], 2, &["invalid value 'abc' for '--id <ID>'"]),
+        expect(
+            &["start", "--id", "abc"],
+            2,
+            &["invalid value 'abc' for '--id <ID>'"],
+        ),
     ]
 }
 
@@ -427,7 +432,10 @@ fn running_storm(files: &[(&str, PathBuf)]) -> Vec<Expect> {
         expect(
             &["upload", &valid],
             1,
-            &["upload-commit rejected (invalid-state)", "runs but was not uploaded"],
+            &[
+                "upload-commit rejected (invalid-state)",
+                "runs but was not uploaded",
+            ],
         ),
         expect(
             &["stream", &stream_valid],
@@ -517,7 +525,12 @@ fn raw_storm(raw: &mut Raw) {
     ));
     let mut bad_magic = ClientRequest::new(RequestKind::Start, 0, 0);
     bad_magic.header.magic ^= 1;
-    cases.push(("bad magic", bad_magic, REJECT_BAD_REQUEST, "bad request header"));
+    cases.push((
+        "bad magic",
+        bad_magic,
+        REJECT_BAD_REQUEST,
+        "bad request header",
+    ));
     let mut nan_mbar = set_params(PARAM_MBAR);
     nan_mbar.params.mbar[1] = f64::NAN;
     cases.push((
