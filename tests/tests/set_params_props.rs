@@ -3,7 +3,8 @@
 //! reaches the RT thread) on the paper SCARA's configuration, over generated masks and values
 //! (in range, at and past every bound, zero, negative, huge, tiny, NaN, ±inf). Every set is
 //! either refused with `invalid-argument` and a message naming the joint, the parameter, its
-//! value and the bound it breaks, or accepted; an accepted set breaks no bound, and the real
+//! value and the bound it breaks (the rate bounds, and for TDC and TDCIM Mbar against the
+//! configured inertia ranges), or accepted; an accepted set breaks no bound, and the real
 //! controller with it, stepping on a rigid inertia plant inside the configuration's
 //! assumption (inertia = Mbar, the one the rate bounds are derived for), gives finite torques
 //! within the torque limits in every cycle and an error bounded by the sampled loop's own
@@ -23,10 +24,13 @@ use tdcimd::gateway::merge_params;
 
 const NAMES: [&str; 2] = ["shoulder", "elbow"];
 
-fn paper_config() -> ControllerConfig {
-    DaemonConfig::load(&workspace_root().join("daemon/config/paper-scara.toml"))
-        .unwrap()
-        .controller_config()
+/// The paper SCARA's controller configuration and per-joint inertia ranges.
+fn paper_config() -> (ControllerConfig, Vec<Option<[f64; 2]>>) {
+    let config =
+        DaemonConfig::load(&workspace_root().join("daemon/config/paper-scara.toml")).unwrap();
+    let ranges = config.inertia_ranges();
+    assert!(ranges.iter().all(Option::is_some), "{ranges:?}");
+    (config.controller_config(), ranges)
 }
 
 /// Values for one parameter: mostly plausible, often extreme or not a number at all.
@@ -111,11 +115,23 @@ fn request(params: &Params) -> ClientRequest {
 
 /// Every bound a merged configuration breaks, as (joint or none, parameter, value) — the
 /// oracle, written from `docs/safety.md`, not from the code under test.
-fn violations(config: &ControllerConfig) -> Vec<(Option<usize>, &'static str, f64)> {
+fn violations(
+    config: &ControllerConfig,
+    ranges: &[Option<[f64; 2]>],
+) -> Vec<(Option<usize>, &'static str, f64)> {
     let dt = 1e-3;
     let mut broken = Vec::new();
     for (joint_idx, joint) in config.joints[..config.n_joints].iter().enumerate() {
         if !(joint.mbar.is_finite() && joint.mbar > 0.0) {
+            broken.push((Some(joint_idx), "mbar", joint.mbar));
+        }
+        // TDC and TDCIM: || I - M^-1 Mbar || < 1 over the range, i.e. 0 < mbar < 2 min.
+        // An Mbar below about 1e-16 of the inertia is 0 to the norm's arithmetic
+        // (`1 - mbar / max` rounds to 1), and refused as 0 would be.
+        if let Some([min, max]) = ranges[joint_idx]
+            && config.kind != ControllerKind::Pd
+            && !(joint.mbar > 0.0 && joint.mbar < 2.0 * min && 1.0 - joint.mbar / max < 1.0)
+        {
             broken.push((Some(joint_idx), "mbar", joint.mbar));
         }
         if !(joint.kd.is_finite() && joint.kd * dt > 0.0 && joint.kd * dt < 2.0) {
@@ -170,8 +186,12 @@ fn merged(current: &ControllerConfig, params: &Params) -> ControllerConfig {
 
 /// The refusal `message` is one of the documented forms and names a bound that `config`
 /// really breaks (by the oracle).
-fn check_refusal(message: &str, config: &ControllerConfig) -> Result<(), TestCaseError> {
-    let broken = violations(config);
+fn check_refusal(
+    message: &str,
+    config: &ControllerConfig,
+    ranges: &[Option<[f64; 2]>],
+) -> Result<(), TestCaseError> {
+    let broken = violations(config, ranges);
     if let Some(rest) = message.strip_prefix("tde_cutoff_hz = ") {
         let (_, _, value) = broken
             .iter()
@@ -220,6 +240,17 @@ fn check_refusal(message: &str, config: &ControllerConfig) -> Result<(), TestCas
             _ => "a finite number >= 0",
         };
         prop_assert!(rest.ends_with(allowed), "{message}");
+    } else if field == "mbar" {
+        // `stability::check_inertia_ranges`.
+        let [min, max] = ranges[joint_idx].unwrap();
+        let expected_start = format!("mbar {value_text} with inertia_kg_m2 [{min}, {max}]: ");
+        prop_assert!(rest.starts_with(&expected_start), "{message}");
+        let expected_end = format!("bound 0 < mbar < {} = 2 x the smallest inertia)", 2.0 * min);
+        prop_assert!(rest.ends_with(&expected_end), "{message}");
+        prop_assert!(
+            config.kind != ControllerKind::Pd,
+            "PD is not checked: {message}"
+        );
     } else if field == "kd" {
         let product = Compact(joint.kd / 1000.0);
         let expected_start = format!("kd {value_text} with 1000 Hz: kd*dt = {product} ");
@@ -362,9 +393,9 @@ proptest! {
 
     #[test]
     fn set_params_is_refused_naming_the_bound_or_runs_bounded(params in params()) {
-        let current = paper_config();
+        let (current, ranges) = paper_config();
         let names: Vec<String> = NAMES.iter().map(|name| name.to_string()).collect();
-        let result = merge_params(&current, &names, &request(&params));
+        let result = merge_params(&current, &names, &ranges, &request(&params));
         let known = PARAM_MBAR | PARAM_KD | PARAM_KP | PARAM_TORQUE_LIMIT | PARAM_TDE_CUTOFF
             | PARAM_CONTROLLER;
         let joint_fields = PARAM_MBAR | PARAM_KD | PARAM_KP | PARAM_TORQUE_LIMIT;
@@ -388,14 +419,14 @@ proptest! {
                         params.controller
                     ));
                 } else {
-                    check_refusal(&message, &expected)?;
+                    check_refusal(&message, &expected, &ranges)?;
                 }
             }
             Ok(config) => {
                 prop_assert!(params.mask != 0 && params.mask & !known == 0);
                 prop_assert!(params.mask & joint_fields == 0 || params.n_joints == 2);
                 prop_assert!(params.mask & PARAM_CONTROLLER == 0 || params.controller <= 2);
-                let broken = violations(&config);
+                let broken = violations(&config, &ranges);
                 prop_assert!(broken.is_empty(), "accepted, but breaks {:?}", broken);
                 prop_assert_eq!(config, expected);
                 closed_loop(&config)?;
