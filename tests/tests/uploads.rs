@@ -173,11 +173,29 @@ struct Pair {
 /// Plant and daemon (paper SCARA config, no --trajectory), ready; `extra` is appended to the
 /// config's `[trajectory]` table.
 fn start_pair(dir: &TempDir, test: &str, lockstep: bool, extra: &str) -> Pair {
+    start_pair_paused(dir, test, lockstep, extra, None)
+}
+
+/// Like [`start_pair`]; with `pause_at` (lockstep) the plant stops itself before that frame
+/// (`--inject pause-at`) until the test sends `SIGCONT`, and neither the daemon's lockstep
+/// wait nor the plant's drive watchdog counts the pause.
+fn start_pair_paused(
+    dir: &TempDir,
+    test: &str,
+    lockstep: bool,
+    extra: &str,
+    pause_at: Option<u64>,
+) -> Pair {
     let bin = bin_dir();
     let instance = instance(test);
+    let loop_extra = if pause_at.is_some() {
+        "sensor_timeout_cycles = 100\nlockstep_timeout_ms = 600000"
+    } else {
+        "sensor_timeout_cycles = 100"
+    };
     let text = std::fs::read_to_string(workspace_root().join("daemon/config/paper-scara.toml"))
         .unwrap()
-        .replace("sensor_timeout_cycles = 10", "sensor_timeout_cycles = 100");
+        .replace("sensor_timeout_cycles = 10", loop_extra);
     let config = dir.path().join("tdcimd.toml");
     std::fs::write(&config, format!("{text}\n[trajectory]\n{extra}\n")).unwrap();
     let csv = dir.path().join("daemon.csv");
@@ -194,6 +212,10 @@ fn start_pair(dir: &TempDir, test: &str, lockstep: bool, extra: &str) -> Pair {
     if lockstep {
         plant_args.push("--lockstep");
         daemon_args.push("--lockstep");
+    }
+    let pause = pause_at.map(|frame| format!("pause-at={frame}"));
+    if let Some(pause) = &pause {
+        plant_args.extend(["--inject", pause, "--watchdog-ms", "600000"]);
     }
     // In real time the plant is a drive: SCHED_FIFO 70, below the daemon's 80, as the demo runs
     // it (plain, on a loaded machine it starved, sensor frames went missing and the run faulted
@@ -406,55 +428,72 @@ fn splice_is_continuous_in_position_and_velocity() {
     }
 }
 
+/// A stream that stops coming decelerates smoothly to hold. Lockstep, so every cycle is the
+/// simulated clock's: the plant pauses itself in Ready (frame `STREAM_PAUSE_AT`), the test
+/// sends 0.6 s of setpoints in one request (the RT thread buffers up to 64) and resumes the
+/// plant; the loop plays them out, bridges at the last velocity for `stream_timeout_s`, then
+/// starves and stops. Nothing depends on how fast the test or the machine is (before, in real
+/// time, a test thread descheduled for 0.1 s between two setpoints starved the stream early).
 #[test]
 fn starving_stream_decelerates_smoothly_to_hold() {
+    const STREAM_PAUSE_AT: u64 = 300;
     let _serial = serial();
     let dir = TempDir::new("stream");
-    let mut pair = start_pair(&dir, "stream", false, "stream_timeout_s = 0.1");
+    let mut pair = start_pair_paused(
+        &dir,
+        "stream",
+        true,
+        "stream_timeout_s = 0.1",
+        Some(STREAM_PAUSE_AT),
+    );
+    let paused = wait_until(Duration::from_secs(60), || pair.plant.is_stopped());
+    assert!(paused, "the plant never paused:\n{}", pair.plant.stderr());
     let status = pair.channel.status();
     assert_eq!(status.state, STATE_READY);
+    let paused_cycle = status.cycle;
     // The daemon holds the plant's initial position, the circle's start (the first setpoint
     // may be up to trajectory.start_tolerance_rad from the held position).
     let start = circle_points(100.0)[0];
     let q0 = [start.q_rad[0], start.q_rad[1]];
-    // 200 Hz setpoints for 1.5 s: accelerate over 0.5 s to 0.1 rad/s on the shoulder, then
-    // keep going; then the client falls silent while moving.
-    let rate_hz = 200.0;
-    let started = Instant::now();
-    let mut streaming_seen = false;
-    for idx in 0..300 {
+    // 100 Hz setpoints for 0.6 s: accelerate over 0.3 s to 0.1 rad/s on the shoulder, then
+    // keep going; then the stream falls silent while moving.
+    let rate_hz = 100.0;
+    let n_points = 60;
+    let mut setpoints = ClientRequest::new(RequestKind::StreamSetpoint, 0, 2);
+    setpoints.n_points = n_points as u32;
+    for idx in 0..n_points {
         let t_s = idx as f64 / rate_hz;
-        let ramp_s = 0.5;
+        let ramp_s = 0.3;
         let travel = if t_s < ramp_s {
             0.1 * t_s * t_s / (2.0 * ramp_s)
         } else {
             0.1 * (t_s - ramp_s / 2.0)
         };
-        let mut setpoint = ClientRequest::new(RequestKind::StreamSetpoint, 0, 2);
-        setpoint.n_points = 1;
-        setpoint.points[0].t_s = t_s;
-        setpoint.points[0].q_rad[0] = q0[0] + travel;
-        setpoint.points[0].q_rad[1] = q0[1];
-        let response = pair.channel.call(setpoint);
-        assert!(
-            response.is_accepted(),
-            "setpoint {idx}: {}",
-            response.message()
-        );
-        streaming_seen |= response.status.flags & TELEMETRY_FLAG_STREAMING != 0;
-        let due = started + Duration::from_secs_f64((idx + 1) as f64 / rate_hz);
-        std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        setpoints.points[idx].t_s = t_s;
+        setpoints.points[idx].q_rad[0] = q0[0] + travel;
+        setpoints.points[idx].q_rad[1] = q0[1];
     }
-    assert!(
-        pair.channel
-            .wait_state(STATE_READY, Duration::from_secs(10))
+    let response = pair.channel.call(setpoints);
+    assert!(response.is_accepted(), "{}", response.message());
+    assert_eq!(
+        pair.channel.status().cycle,
+        paused_cycle,
+        "the loop ran during the pause"
     );
-    let status = pair.channel.status();
-    assert_eq!(status.flags & TELEMETRY_FLAG_STREAMING, 0);
-    // Some cycles of hold after the stop.
-    std::thread::sleep(Duration::from_millis(300));
+    pair.plant.signal(Signal::SIGCONT);
+    // Events, not time: the stream starves, the stop ends in Ready, then 200 cycles of hold.
+    let stopped = wait_until(Duration::from_secs(60), || {
+        let log = pair.daemon.stderr();
+        log.contains("stream starved") && log.contains("Stopping -> Ready")
+    });
+    assert!(stopped, "no starved stop:\n{}", pair.daemon.stderr());
+    let stop_cycle = pair.channel.status().cycle;
+    assert!(
+        wait_until(Duration::from_secs(60), || pair.channel.status().cycle
+            > stop_cycle + 200),
+        "the loop stopped after the stop"
+    );
     let (csv, stderr) = finish(pair);
-    assert!(streaming_seen, "the streaming flag was never set");
     assert!(stderr.contains("stream starved"), "{stderr}");
     let t = csv.floats("t_s");
     let q_des = csv.floats("q_des_rad_shoulder");
@@ -462,15 +501,30 @@ fn starving_stream_decelerates_smoothly_to_hold() {
         !rows_in(&csv, &[STATE_STOPPING]).is_empty(),
         "no controlled stop"
     );
+    // Every Running row streamed (the streaming flag; the last one, where it starved, has
+    // left streaming), and the stream ran its 0.6 s.
+    let flags = csv.column("flags");
+    let running = running_rows(&csv);
+    let (_, streamed) = running.split_last().unwrap();
+    let unflagged: Vec<usize> = streamed
+        .iter()
+        .copied()
+        .filter(|&row| csv.rows[row][flags].parse::<u32>().unwrap() & TELEMETRY_FLAG_STREAMING == 0)
+        .collect();
+    assert!(
+        unflagged.is_empty(),
+        "Running rows not streaming: {unflagged:?}"
+    );
+    assert!(running.len() >= 600, "{} Running rows", running.len());
     // From the first streamed cycle (the step from the held position to the first setpoint,
     // within the start tolerance, is before it) through the stop and the hold after it.
-    let first_stream = running_rows(&csv)[0];
+    let first_stream = running[0];
     let rows: Vec<usize> = rows_in(&csv, &[STATE_RUNNING, STATE_STOPPING, STATE_READY])
         .into_iter()
         .filter(|&row| row >= first_stream)
         .collect();
     let last = *rows.last().unwrap();
-    // Smooth throughout: the stream needs 0.2 rad/s², the stop from 0.1 rad/s over >= 0.5 s
+    // Smooth throughout: the stream needs 0.33 rad/s², the stop from 0.1 rad/s over >= 0.5 s
     // about 0.3 rad/s²; a velocity jump of 5e-3 rad/s in one cycle would show as >= 5 rad/s².
     let worst = max_fd_acceleration(&t, &q_des, &rows);
     println!("largest finite-difference |qdd_des| {worst:.3} rad/s^2 over the stream and stop");
