@@ -553,6 +553,12 @@ fn ten_second_recording_of_the_real_daemon_holds_every_cycle() {
 /// `upload --splice` and `upload --queue` send the daemon's commit flags: a circle spliced onto
 /// a running one near its start, then a third queued behind it, each acknowledged by the daemon
 /// (not a client-side wait), and the queued one runs last.
+///
+/// Lockstep, and the plant pauses itself (`--inject pause-at`) before frames 300 (Ready), 500
+/// (0.2 s into the first circle) and 900 (the splice taken over at 0.25 s): each upload is sent
+/// while the loop waits at a known cycle, so none depends on how fast the client process
+/// starts (in real time a client that started 1 s late met a circle too far from its start to
+/// splice onto, or a second circle already ended, with nothing to queue behind).
 #[test]
 fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
     let dir = TempDir::new("client-flags");
@@ -565,20 +571,37 @@ fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
     let config_text =
         std::fs::read_to_string(workspace_root().join("daemon/config/paper-scara.toml"))
             .expect("config")
-            .replace("sensor_timeout_cycles = 10", "sensor_timeout_cycles = 100");
+            .replace(
+                "sensor_timeout_cycles = 10",
+                "sensor_timeout_cycles = 100\nlockstep_timeout_ms = 600000",
+            );
     let config = dir.path().join("tdcimd.toml");
     std::fs::write(&config, config_text).expect("write config");
     let config = config.display().to_string();
-    let _plant = ChildGuard::spawn(
+    let plant = ChildGuard::spawn(
         "plant",
         &bin.join("tdcim-plant-sim"),
-        &["serve", &scenario, "--instance", &instance],
+        &[
+            "serve",
+            &scenario,
+            "--instance",
+            &instance,
+            "--lockstep",
+            "--watchdog-ms",
+            "600000",
+            "--inject",
+            "pause-at=300",
+            "--inject",
+            "pause-at=500",
+            "--inject",
+            "pause-at=900",
+        ],
         dir.path(),
     );
     let mut daemon = ChildGuard::spawn(
         "daemon",
         &bin.join("tdcimd"),
-        &["--config", &config, "--instance", &instance],
+        &["--config", &config, "--instance", &instance, "--lockstep"],
         dir.path(),
     );
     // Ready means the daemon answers a status request (its log's "Init -> Ready" may come
@@ -608,18 +631,29 @@ fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
         );
         serde_json::from_slice(&output.stdout).expect("json")
     };
+    let wait_paused = |what: &str| {
+        let paused = tdcim_tests::wait_until(Duration::from_secs(60), || plant.is_stopped());
+        assert!(paused, "the plant never paused {what}: {}", plant.stderr());
+    };
+    let resume = || plant.signal(nix::sys::signal::Signal::SIGCONT);
+
+    wait_paused("in Ready");
     let first = upload("11", "--start");
     assert_eq!(first["started"], true, "{first}");
-    // Within the lap's first half second the circle has moved a few mrad: a splice of the
-    // same circle is within the start tolerance there.
+    resume();
+    // 0.2 s into the lap the circle has moved a fraction of a mrad: a splice of the same
+    // circle is within the start tolerance there.
+    wait_paused("0.2 s into trajectory 11");
     let spliced = upload("12", "--splice");
     let message = spliced["message"].as_str().unwrap_or_default();
     assert!(
         message.contains("spliced onto 11"),
         "the daemon did not splice: {spliced}"
     );
-    // The RT thread takes the splice over at its junction, up to splice_lead_s later; until
-    // then the daemon still runs 11 and would queue behind it. Wait for the hand-over.
+    resume();
+    // The RT thread takes the splice over at its junction, splice_lead_s (0.05 s) later, long
+    // before the next pause; until then the daemon would still queue behind 11.
+    wait_paused("after the splice");
     let spliced_in = tdcim_tests::wait_until(Duration::from_secs(10), || {
         daemon.stderr().contains("trajectory 12 spliced in")
     });
@@ -635,8 +669,9 @@ fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
         "the daemon did not queue: {queued}"
     );
     assert_eq!(queued["started"], true, "{queued}");
+    resume();
     // The queued circle runs after the spliced one, then the daemon holds its end.
-    let ran = tdcim_tests::wait_until(Duration::from_secs(30), || {
+    let ran = tdcim_tests::wait_until(Duration::from_secs(60), || {
         let log = daemon.stderr();
         log.find("queued trajectory 13 took over")
             .is_some_and(|at| log[at..].contains("Running -> Ready"))
