@@ -8,6 +8,7 @@
 
 can_rate_hz=${TDCIM_VM_CAN_RATE_HZ:-25}
 can_period_us=$((1000000 / can_rate_hz))
+can_miss_limit=3
 tdcimd_bin=$(dirname "$plant_sim")/tdcimd
 can_dir=$work/can
 
@@ -19,7 +20,7 @@ can_config() {
     mkdir -p "$can_dir"
     sed -e "s/^rate_hz = .*/rate_hz = $can_rate_hz/" \
         -e "s/^sensor_deadline_us = .*/sensor_deadline_us = $((can_period_us * 3 / 4))/" \
-        -e 's/^miss_limit = .*/miss_limit = 3/' \
+        -e "s/^miss_limit = .*/miss_limit = $can_miss_limit/" \
         -e "s/^interface = .*/interface = \"$iface\"/" \
         -e 's/^heartbeat_timeout_ms = .*/heartbeat_timeout_ms = 3000/' \
         -e 's/^sdo_timeout_ms = .*/sdo_timeout_ms = 2000/' \
@@ -27,22 +28,25 @@ can_config() {
         -e 's/^lock_memory = .*/lock_memory = false/' \
         -e 's/^cpu_dma_latency = .*/cpu_dma_latency = false/' \
         "$root/daemon/config/paper-scara-can.toml" >"$can_dir/tdcimd.toml"
-    printf '\n[safety]\nsensor_max_age_us = %d\n' $((can_period_us * 3)) >>"$can_dir/tdcimd.toml"
+    printf '\n[safety]\nsensor_max_age_us = %d\n' $((can_period_us * can_miss_limit)) >>"$can_dir/tdcimd.toml"
     # The VM's root is the host's, read-only: the flight recorder writes next to the logs.
     printf '\n[recorder]\ndir = "%s"\n' "$can_dir/recordings" >>"$can_dir/tdcimd.toml"
     # The scenario at the daemon's period: the drives integrate one scenario period per SYNC.
     local period_s
     period_s=$(awk -v r="$can_rate_hz" 'BEGIN { printf "%.6f", 1 / r }')
-    # The plant sub-steps stay near 50 us whatever the rate.
-    local substeps=$(( can_period_us / 50 > 20 ? can_period_us / 50 : 20 ))
+    # Plant sub-steps of at most 400 us (100 at 25 Hz), at least the scenario's 20: the VM's
+    # emulated CPU must integrate a period well within one.
+    local substeps=$(( can_period_us / 400 > 20 ? can_period_us / 400 : 20 ))
     sed -e "s/^period_s = 0.001 .*/period_s = $period_s/" -e "s/^substeps = .*/substeps = $substeps/" \
         "$root/scenarios/paper-scara-can.toml" >"$can_dir/circle-vm.toml"
 }
 
-# can_rate RATE_HZ: the cases that follow run at RATE_HZ (configs regenerated).
+# can_rate RATE_HZ MISS_LIMIT: the cases that follow run at RATE_HZ, MISS_LIMIT late cycles
+# in a row make a fault (and a sensor frame may be that many periods old).
 can_rate() {
     can_rate_hz=$1
     can_period_us=$((1000000 / can_rate_hz))
+    can_miss_limit=$2
     can_config
 }
 
@@ -194,10 +198,11 @@ circle_rate_hz=${TDCIM_VM_CIRCLE_RATE_HZ:-250}
 
 case_extra_tdcimd_circle() {
     local suite_rate_hz=$can_rate_hz
-    can_rate "$circle_rate_hz"
+    # TCG delivers a TPDO up to ~15 ms late: at 4 ms a period that is several cycles.
+    can_rate "$circle_rate_hz" 10
     local status=0
     circle_case || status=1
-    can_rate "$suite_rate_hz"
+    can_rate "$suite_rate_hz" 3
     return $status
 }
 
