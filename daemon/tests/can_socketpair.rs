@@ -1,17 +1,14 @@
 //! The daemon's CAN backend against emulated CiA 402 drives (`tdcim_can::emulator`) over a
 //! Unix socketpair wrapped as socketcan sockets (no kernel CAN): power-on to Operation
-//! enabled, the SCARA circle tracked through the real RT loop, a muted drive faulting within
+//! enabled, a muted drive faulting within
 //! 3 cycles with the other drive quick-stopped, EMCY with its code, bus-off, ENOBUFS-free
-//! noise handling, and disable on exit.
+//! noise handling, and disable on exit. The circle through the RT loop against the simulator's
+//! drives (TDCIM, the drive chain, the offline prediction) is `tests/tests/can_chain.rs`.
 
 #![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
 
 use std::os::fd::OwnedFd;
 use std::os::unix::net::UnixDatagram;
-use std::path::Path;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
 
 use socketcan::{CanErrorFrame, CanSocket, EmbeddedFrame, Frame, ShouldRetry, Socket};
 use tdcim_can::cia402::DriveState;
@@ -22,12 +19,8 @@ use tdcim_can::scaling::AxisScaling;
 use tdcim_can::{CanFrame, NodeId};
 use tdcim_shm_types::{CommandFrame, MODE_TORQUE, SensorFrame};
 use tdcimd::backend::PlantIo;
-use tdcimd::can_backend::{CanBackend, CanFault, CanSettings, monitor_channel, to_socketcan};
+use tdcimd::can_backend::{CanBackend, CanFault, CanSettings, to_socketcan};
 use tdcimd::monitors::BackendFault;
-use tdcimd::ring::{self, Handover, Reference, ReferenceSlot, SharedStatus};
-use tdcimd::rt_loop::{LoopSettings, RtLoop};
-use tdcimd::scenario::ScenarioTrajectory;
-use tdcimd::supervisor::State;
 
 const INERTIA_KG_M2: [f64; 2] = [0.1, 0.03];
 
@@ -439,178 +432,5 @@ fn noise_is_ignored_and_counted_and_bus_off_is_a_fault() {
     );
     for drive in &drives.drives {
         assert_eq!(drive.drive_state(), DriveState::QuickStopActive);
-    }
-}
-
-/// What one circle run over CAN gave.
-struct CircleRun {
-    max_error_rad: [f64; 2],
-}
-
-/// 1.5 s of the SCARA circle through the RT loop over CAN, lockstep on the SYNC clock
-/// (deterministic on a loaded machine): the drives run in their own thread on the other end
-/// of the pair.
-fn circle_over_can(
-    kind: tdcim_control::ControllerKind,
-    rate_hz: u64,
-    tweak: &dyn Fn(&mut tdcim_control::ControllerConfig),
-) -> CircleRun {
-    let loop_period_ns: u64 = 1_000_000_000 / rate_hz;
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-scara-circle.toml");
-    let scenario = ScenarioTrajectory::load(&path).unwrap();
-    let mut start = tdcim_control::trajectory::ReferenceSample::ZERO;
-    scenario.trajectory.sample(0.0, &mut start);
-    let q0_rad = [start.q_rad[0], start.q_rad[1]];
-    let (master_side, drive_side) = pair();
-    let mut settings = settings(loop_period_ns, true, 5);
-    // Lockstep: the loop waits for the answer, so the receive window only bounds a stall (a
-    // loaded machine can take milliseconds to schedule the drive thread).
-    settings.receive_window_ns = 500_000_000;
-    // Bring-up is paced by the wall clock: generous SDO and enable bounds so that a loaded
-    // machine (the drive thread not scheduled for a while) fails nothing.
-    settings.master.sdo_timeout_ns = 2_000_000_000;
-    settings.master.enable_timeout_ns = 20_000_000_000;
-    // Missed TPDOs are counted per SYNC on the wall clock during bring-up too: a loaded
-    // machine may not schedule the drive thread for many periods (the loop itself is
-    // lockstep, and the test asserts no fault).
-    settings.master.max_missed_tpdo_cycles = 100_000;
-    settings.master.first_tpdo_window_ns = 60_000_000_000;
-    let (mut monitor, reporter) = monitor_channel();
-    let mut backend = CanBackend::from_socket(master_side, &settings, Some(reporter)).unwrap();
-    let stop = Arc::new(AtomicBool::new(false));
-    let drive_thread = {
-        let stop = Arc::clone(&stop);
-        std::thread::spawn(move || {
-            let mut drives = Drives::new(drive_side, loop_period_ns);
-            drives.q_rad = q0_rad;
-            let start = Instant::now();
-            while !stop.load(Ordering::Relaxed) {
-                drives.pump(start.elapsed().as_nanos() as u64);
-                std::thread::sleep(Duration::from_micros(50));
-            }
-            drives
-        })
-    };
-    let cancel = AtomicBool::new(false);
-    backend
-        .bring_up(loop_period_ns, Duration::from_secs(60), &cancel)
-        .unwrap();
-    assert_eq!(backend.master().phase(), MasterPhase::Operational);
-
-    let mut controller = scenario.controller_config(kind);
-    controller.nominal_period = tdcim_control::Nanos(loop_period_ns);
-    controller.max_dt = tdcim_control::Nanos(loop_period_ns * 50);
-    tweak(&mut controller);
-    let (rt_ends, mut gateway_ends, _events, active) = ring::build(4096);
-    let status = Arc::new(SharedStatus::new());
-    let initial = Box::new(ReferenceSlot {
-        trajectory_id: 1,
-        n_points: 0,
-        reference: Reference::Scenario(scenario.trajectory),
-        handover: Handover::Start,
-    });
-    let loop_settings = LoopSettings {
-        period_ns: loop_period_ns,
-        lockstep: true,
-        sensor_deadline_ns: loop_period_ns / 2,
-        lockstep_timeout_ns: 1_000_000_000,
-        sensor_timeout_cycles: 10,
-        n_joints: 2,
-        stop_time_s: 0.5,
-    };
-    let mut rt_loop = RtLoop::new(
-        loop_settings,
-        controller,
-        backend,
-        rt_ends,
-        Arc::clone(&status),
-        active,
-        Some(initial),
-        true,
-    )
-    .unwrap();
-    // 1.5 s of the 4 s circle.
-    let n_cycles = rate_hz * 3 / 2;
-    rt_loop.run_cycles(n_cycles);
-    let state = rt_loop.state();
-    let mut max_error_rad = [0.0f64; 2];
-    let mut n_records = 0;
-    while let Ok(record) = gateway_ends.telemetry.pop() {
-        if record.frame.state == State::Running.as_u32() {
-            n_records += 1;
-            for joint_idx in 0..2 {
-                max_error_rad[joint_idx] =
-                    max_error_rad[joint_idx].max(record.frame.e_rad[joint_idx].abs());
-            }
-        }
-    }
-    let fault = monitor.pop_fault();
-    // Shutdown: controlled stop, torque off, drives disabled.
-    status.shutdown.store(true, Ordering::Relaxed);
-    rt_loop.run_cycles(rate_hz * 2);
-    assert!(rt_loop.ended());
-    std::thread::sleep(Duration::from_millis(20));
-    stop.store(true, Ordering::Relaxed);
-    let drives = drive_thread.join().unwrap();
-    let counters = monitor.status.counters();
-    println!(
-        "circle over CAN, {} at {rate_hz} Hz: {n_records} running cycles, max |e| \
-         {:.2e} / {:.2e} rad, {} sensor misses, counters: {counters}",
-        kind.name(),
-        max_error_rad[0],
-        max_error_rad[1],
-        rt_loop.totals().sensor_misses
-    );
-    assert_eq!(state, State::Running, "fault: {fault:?}");
-    assert!(fault.is_none(), "{fault:?}");
-    assert!(
-        n_records as u64 > n_cycles * 4 / 5,
-        "{n_records} running cycles"
-    );
-    for drive in &drives.drives {
-        assert_eq!(drive.drive_state(), DriveState::SwitchOnDisabled);
-        assert_eq!(drive.nmt_state(), EmulatorNmt::PreOperational);
-    }
-    CircleRun { max_error_rad }
-}
-
-#[test]
-fn the_rt_loop_tracks_the_scara_circle_over_can_with_tdcim() {
-    // TDCIM as the shipped CAN configuration runs it: the delay estimate paired with the
-    // synchronous RPDO's extra period. The circle's joint motion is ~0.05 rad; the encoder
-    // count is 1.5e-4 rad.
-    let run = circle_over_can(tdcim_control::ControllerKind::Tdcim, 1000, &|config| {
-        config.actuation_delay_cycles = 1
-    });
-    for error_rad in run.max_error_rad {
-        assert!(error_rad < 1e-3, "max tracking error {error_rad} rad");
-    }
-}
-
-#[test]
-fn tdc_tracks_the_scara_circle_over_can_as_the_comparison_case() {
-    let run = circle_over_can(tdcim_control::ControllerKind::Tdc, 250, &|config| {
-        config.actuation_delay_cycles = 1
-    });
-    for error_rad in run.max_error_rad {
-        assert!(error_rad < 1e-2, "max tracking error {error_rad} rad");
-    }
-}
-
-#[test]
-#[ignore = "reproduction of issue 13"]
-fn repro_circle_kinds_and_rates() {
-    for kind in [
-        tdcim_control::ControllerKind::Tdc,
-        tdcim_control::ControllerKind::Tdcim,
-    ] {
-        for rate_hz in [250, 1000] {
-            for delay in [0, 1] {
-                println!("actuation_delay_cycles {delay}");
-                circle_over_can(kind, rate_hz, &|config| {
-                    config.actuation_delay_cycles = delay
-                });
-            }
-        }
     }
 }
