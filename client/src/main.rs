@@ -502,6 +502,7 @@ impl DaemonInfo {
         limits.qd_max_rad_s[..n_joints].copy_from_slice(&status.velocity_limit_rad_s[..n_joints]);
         limits.qdd_max_rad_s2[..n_joints]
             .copy_from_slice(&status.acceleration_limit_rad_s2[..n_joints]);
+        limits.jerk_max_rad_s3[..n_joints].copy_from_slice(&status.jerk_limit_rad_s3[..n_joints]);
         Ok(DaemonInfo {
             joints,
             limits,

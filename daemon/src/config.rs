@@ -166,7 +166,8 @@ pub struct JointSection {
     /// for none).
     #[serde(default = "default_unlimited")]
     pub acceleration_limit_rad_s2: f64,
-    /// Jerk limit of the controlled stop, rad/s³ (`inf` for none).
+    /// Jerk limit of uploaded trajectories and of the controlled stop, rad/s³ (`inf` for
+    /// none).
     #[serde(default = "default_unlimited")]
     pub jerk_limit_rad_s3: f64,
     /// Symmetric torque limit, Nm (`inf` for none).

@@ -745,6 +745,7 @@ fn status_report(status: &SharedStatus, upload: &Upload) -> StatusReport {
     report.position_max_rad = limits.q_max_rad;
     report.velocity_limit_rad_s = limits.qd_max_rad_s;
     report.acceleration_limit_rad_s2 = limits.qdd_max_rad_s2;
+    report.jerk_limit_rad_s3 = limits.jerk_max_rad_s3;
     match upload.committed() {
         Some((id, n_points)) if status.state.load(Ordering::Relaxed) != STATE_RUNNING => {
             report.trajectory_id = id;

@@ -606,6 +606,11 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
                     .iter()
                     .map(|joint| joint.acceleration_limit_rad_s2)
                     .collect(),
+                jerk_rad_s3: config
+                    .joints
+                    .iter()
+                    .map(|joint| joint.jerk_limit_rad_s3)
+                    .collect(),
                 start_tolerance_rad: config.trajectory.start_tolerance_rad,
             },
             config.trajectory.max_points,

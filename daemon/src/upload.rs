@@ -80,6 +80,9 @@ pub struct UploadLimits {
     pub velocity_rad_s: Vec<f64>,
     /// Acceleration limit per joint, rad/s² (`inf`: none).
     pub acceleration_rad_s2: Vec<f64>,
+    /// Jerk limit per joint, rad/s³ (`inf`: none; `joints[].jerk_limit_rad_s3`, also the
+    /// controlled stop's).
+    pub jerk_rad_s3: Vec<f64>,
     /// Allowed distance of the first point from the measured position, rad.
     pub start_tolerance_rad: f64,
 }
@@ -141,6 +144,11 @@ impl Upload {
                 .unwrap_or(f64::INFINITY);
             spline_limits.qdd_max_rad_s2[joint_idx] = limits
                 .acceleration_rad_s2
+                .get(joint_idx)
+                .copied()
+                .unwrap_or(f64::INFINITY);
+            spline_limits.jerk_max_rad_s3[joint_idx] = limits
+                .jerk_rad_s3
                 .get(joint_idx)
                 .copied()
                 .unwrap_or(f64::INFINITY);
@@ -500,5 +508,67 @@ impl Upload {
         self.last_checksum =
             points_checksum(&progress.staging, usize::from(request.header.n_joints));
         Ok(slot)
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use tdcim_shm_types::{ClientRequest, RequestKind};
+
+    /// Uploads `points` (one chunk) as trajectory 7 from client 1 and commits it from rest at
+    /// the first point.
+    fn upload(upload: &mut Upload, points: &[(f64, [f64; 2])]) -> Result<(), (u32, String)> {
+        let mut request = ClientRequest::new(RequestKind::UploadBegin, 1, 2);
+        request.trajectory_id = 7;
+        request.total_points = points.len() as u32;
+        upload.begin(1, &request, 2)?;
+        request.kind = RequestKind::UploadChunk as u32;
+        request.n_points = points.len() as u32;
+        for (slot, (t_s, q_rad)) in request.points.iter_mut().zip(points) {
+            slot.t_s = *t_s;
+            slot.q_rad[..2].copy_from_slice(q_rad);
+        }
+        upload.chunk(1, &request, 2)?;
+        request.kind = RequestKind::UploadCommit as u32;
+        let mut q_start = [0.0; MAX_JOINTS];
+        q_start[..2].copy_from_slice(&points[0].1);
+        let mut idle_slots = vec![Box::new(ReferenceSlot::empty())];
+        upload
+            .commit(1, &request, CommitBase::AtRest(q_start), &mut idle_slots)
+            .map(|_| ())
+    }
+
+    fn limits(jerk_rad_s3: [f64; 2]) -> UploadLimits {
+        UploadLimits {
+            joint_names: vec!["shoulder".into(), "elbow".into()],
+            position_rad: vec![[-2.5, 2.5]; 2],
+            velocity_rad_s: vec![2.0; 2],
+            acceleration_rad_s2: vec![f64::INFINITY; 2],
+            jerk_rad_s3: jerk_rad_s3.to_vec(),
+            start_tolerance_rad: 0.01,
+        }
+    }
+
+    /// `joints[].jerk_limit_rad_s3` bounds uploads too: on main only the stop used it, and a
+    /// trajectory beyond the configured jerk (here 67.2 against 60 rad/s^3) was accepted.
+    #[test]
+    fn an_upload_beyond_the_jerk_limit_is_refused_with_the_point_and_the_value() {
+        // Rest to rest, 0.2 rad in 0.5 s and back: cubic at rest, jerk up to 67.2 rad/s^3.
+        let points = [(0.0, [0.0, 0.0]), (0.5, [0.0, 0.2]), (1.0, [0.0, 0.0])];
+        let mut unlimited = Upload::new(limits([f64::INFINITY; 2]), 16);
+        upload(&mut unlimited, &points).unwrap();
+        let mut limited = Upload::new(limits([f64::INFINITY, 60.0]), 16);
+        assert_eq!(limited.spline_limits().jerk_max_rad_s3[1], 60.0);
+        let (code, message) = upload(&mut limited, &points).unwrap_err();
+        assert_eq!(code, REJECT_INVALID_TRAJECTORY);
+        assert_eq!(
+            message,
+            "trajectory 7: point 0, joint elbow: jerk 67.2 rad/s^3 exceeds limit 60.0 rad/s^3"
+        );
+        // Within the limit: accepted.
+        let mut loose = Upload::new(limits([f64::INFINITY, 70.0]), 16);
+        upload(&mut loose, &points).unwrap();
     }
 }

@@ -20,7 +20,7 @@ pub const COMMAND_FLAG_LOCKSTEP: u32 = 1 << 0;
 /// Written by tdcimd's RT thread; read by the plant.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::CommandFrame/v2")]
+#[type_name("tdcim::CommandFrame/v3")]
 pub struct CommandFrame {
     /// Magic [`COMMAND_MAGIC`], ABI version, number of joints in use.
     pub header: FrameHeader,

@@ -120,7 +120,7 @@ pub const POINT_FLAG_HAS_VELOCITY: u32 = 1 << 0;
 /// One trajectory knot: time, positions and (optionally) velocities of every joint.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::TrajPoint/v2")]
+#[type_name("tdcim::TrajPoint/v3")]
 pub struct TrajPoint {
     /// Time from the trajectory's start, s; strictly increasing along a trajectory.
     pub t_s: f64,
@@ -171,7 +171,7 @@ pub const PARAM_CONTROLLER: u32 = 1 << 5;
 /// `JointGains`/`ControllerConfig`; the daemon converts and validates).
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::ControlParams/v2")]
+#[type_name("tdcim::ControlParams/v3")]
 pub struct ControlParams {
     /// Constant inertia estimate `Mbar` per joint (kg m² for a revolute joint), > 0.
     pub mbar: [f64; MAX_JOINTS],
@@ -220,7 +220,7 @@ pub const UPLOAD_FLAG_SPLICE: u32 = 1 << 1;
 /// Written by tdcim-client; read by tdcimd's gateway thread.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::ClientRequest/v2")]
+#[type_name("tdcim::ClientRequest/v3")]
 pub struct ClientRequest {
     /// Magic [`REQUEST_MAGIC`], ABI version, joint count of the points/params (0 if none).
     pub header: FrameHeader,
@@ -340,7 +340,7 @@ impl core::error::Error for RequestError {
 /// The daemon's status, carried in every [`ClientResponse`].
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::StatusReport/v2")]
+#[type_name("tdcim::StatusReport/v3")]
 pub struct StatusReport {
     /// Daemon state (`STATE_*`).
     pub state: u32,
@@ -386,6 +386,8 @@ pub struct StatusReport {
     pub csv_rows_lost: u64,
     /// Flight-recorder captures the daemon could not write.
     pub recorder_failures: u64,
+    /// Per joint, the largest jerk of an uploaded trajectory, rad/s³ (`inf`: none).
+    pub jerk_limit_rad_s3: [f64; MAX_JOINTS],
 }
 
 impl StatusReport {
@@ -412,6 +414,7 @@ impl StatusReport {
             acceleration_limit_rad_s2: [0.0; MAX_JOINTS],
             csv_rows_lost: 0,
             recorder_failures: 0,
+            jerk_limit_rad_s3: [0.0; MAX_JOINTS],
         }
     }
 
@@ -486,7 +489,7 @@ pub const REJECT_INTERNAL: u32 = 8;
 /// Written by tdcimd's gateway thread; read by tdcim-client.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::ClientResponse/v2")]
+#[type_name("tdcim::ClientResponse/v3")]
 pub struct ClientResponse {
     /// Magic [`RESPONSE_MAGIC`], ABI version, the daemon's joint count.
     pub header: FrameHeader,

@@ -20,7 +20,7 @@ pub const RESPONSE_MAGIC: u32 = u32::from_ne_bytes(*b"TDRS");
 /// First field of every frame: what it is, which ABI it follows and how many joints it uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::FrameHeader/v2")]
+#[type_name("tdcim::FrameHeader/v3")]
 pub struct FrameHeader {
     /// One of the `*_MAGIC` constants; tells the frame type apart from garbage or zeroed memory.
     pub magic: u32,

@@ -145,7 +145,7 @@ fn client_request_layout() {
 
 #[test]
 fn status_report_layout() {
-    check_layout!(StatusReport, StatusReport::zeroed(), size = 1232, align = 8, {
+    check_layout!(StatusReport, StatusReport::zeroed(), size = 1360, align = 8, {
         state: 0,
         fault_code: 4,
         cycle: 8,
@@ -166,12 +166,13 @@ fn status_report_layout() {
         acceleration_limit_rad_s2: 1088,
         csv_rows_lost: 1216,
         recorder_failures: 1224,
+        jerk_limit_rad_s3: 1232,
     });
 }
 
 #[test]
 fn client_response_layout() {
-    check_layout!(ClientResponse, ClientResponse::zeroed(), size = 1520, align = 8, {
+    check_layout!(ClientResponse, ClientResponse::zeroed(), size = 1648, align = 8, {
         header: 0,
         request_id: 8,
         kind: 12,

@@ -70,7 +70,7 @@ pub const MAX_JOINTS: usize = 16;
 
 /// Version of this ABI; bumped on every layout change, together with the `/vN` suffix of every
 /// iceoryx2 `type_name`.
-pub const ABI_VERSION: u16 = 2;
+pub const ABI_VERSION: u16 = 3;
 
 // Joint bitmasks (`joint_enable_mask`, `saturated_mask`) are `u32`.
 const _: () = assert!(MAX_JOINTS <= 32);

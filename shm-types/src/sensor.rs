@@ -32,7 +32,7 @@ pub const JOINT_STATUS_FAULT: u32 = 1 << 4;
 /// Written by the plant (plant-sim `serve`, or a hardware bridge); read by tdcimd's RT thread.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::SensorFrame/v2")]
+#[type_name("tdcim::SensorFrame/v3")]
 pub struct SensorFrame {
     /// Magic [`SENSOR_MAGIC`], ABI version, number of joints in use.
     pub header: FrameHeader,

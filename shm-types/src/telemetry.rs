@@ -68,7 +68,7 @@ pub const TELEMETRY_FLAG_OVERRUN: u32 = 1 << 4;
 /// by tdcim-client and recorders. Counters are totals since the daemon started.
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("tdcim::TelemetryFrame/v2")]
+#[type_name("tdcim::TelemetryFrame/v3")]
 pub struct TelemetryFrame {
     /// Magic [`TELEMETRY_MAGIC`], ABI version, number of joints in use.
     pub header: FrameHeader,
