@@ -1067,10 +1067,8 @@ fn resample(
             &Start::Unchecked,
         )
         .map_err(|reject| fail_rejected(reject.named(&file.joints).to_string()))?;
-    let n_steps = (spline.duration_s() * rate_hz).ceil() as u64;
     let mut sample = ReferenceSample::ZERO;
-    for step in 0..=n_steps {
-        let t = (spline.start_t_s() + step as f64 / rate_hz).min(spline.end_t_s());
+    for t in resample_times(spline.start_t_s(), spline.end_t_s(), rate_hz) {
         spline.sample(t, &mut sample);
         each(trajfile::FilePoint {
             t,
@@ -1079,6 +1077,25 @@ fn resample(
         });
     }
     Ok(())
+}
+
+/// Closest two setpoints of a stream may be, s (the daemon's `stream::MIN_SETPOINT_STEP_S`).
+const MIN_SETPOINT_STEP_S: f64 = 1e-6;
+
+/// The instants of a resampled stream: `start + k / rate` while at least
+/// [`MIN_SETPOINT_STEP_S`] before `end`, then `end` itself (a duration that is a whole number
+/// of periods plus float noise made the last step land 1e-16 s after the one before, which the
+/// daemon refuses).
+fn resample_times(start_s: f64, end_s: f64, rate_hz: f64) -> impl Iterator<Item = f64> {
+    let n_regular = ((end_s - start_s - MIN_SETPOINT_STEP_S) * rate_hz).floor();
+    let n_regular = if n_regular.is_finite() && n_regular >= 0.0 {
+        n_regular as u64 + 1
+    } else {
+        0
+    };
+    (0..n_regular)
+        .map(move |step| start_s + step as f64 / rate_hz)
+        .chain(std::iter::once(end_s))
 }
 
 fn plot_command(args: &PlotArgs, json: bool) -> anyhow::Result<()> {
@@ -1126,4 +1143,34 @@ fn plot_command(args: &PlotArgs, json: bool) -> anyhow::Result<()> {
         &format!("wrote {}", args.out.display()),
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The resampled instants keep the rate and end on the end, never closer than the
+    /// daemon's minimum step (0.3 s at 1 kHz used to end 0.30000000000000004 s after 0.3).
+    #[test]
+    fn resampled_instants_end_on_the_end_and_keep_the_minimum_step() {
+        for (start, end, rate) in [
+            (0.0, 0.3, 1000.0),
+            (0.0, 0.1 + 0.2, 1000.0),
+            (1.0, 1.0, 100.0),
+            (0.0, 1.0000005, 1000.0),
+            (0.25, 4.25, 250.0),
+        ] {
+            let times: Vec<f64> = resample_times(start, end, rate).collect();
+            assert_eq!(times.first(), Some(&start.min(end)), "{start} {end} {rate}");
+            assert_eq!(times.last(), Some(&end), "{start} {end} {rate}");
+            for pair in times.windows(2) {
+                let step = pair[1] - pair[0];
+                assert!(
+                    step >= MIN_SETPOINT_STEP_S && step <= 1.0 / rate + 1e-6,
+                    "{start} {end} {rate}: step {step}"
+                );
+            }
+        }
+        assert_eq!(resample_times(0.0, 0.3, 1000.0).count(), 301);
+    }
 }

@@ -1298,86 +1298,144 @@ impl JointSpline {
         for segment_idx in 0..self.n_points - 1 {
             for joint in 0..n {
                 let segment = self.segment(segment_idx, joint);
-                segment.check_finite(segment_idx, joint)?;
-                let locate = |tau: f64| -> (usize, Location) {
-                    if tau <= 0.0 {
-                        (segment_idx, Location::AtPoint)
-                    } else if tau >= 1.0 {
-                        (segment_idx + 1, Location::AtPoint)
-                    } else {
-                        let t_s = self.t_s[segment_idx] + tau * segment.h_s;
-                        (segment_idx, Location::AfterPoint { t_s })
-                    }
-                };
-                // Every quantity must be finite on the whole segment, limited or not (a
-                // comparison with a NaN is false: it would pass every limit).
-                for (order, quantity) in [
-                    (0, Quantity::Position),
-                    (1, Quantity::Velocity),
-                    (2, Quantity::Acceleration),
-                    (3, Quantity::Jerk),
-                ] {
-                    let (tau, value) = extreme(&segment, order, Extreme::MaxAbs);
-                    if !value.is_finite() {
-                        let (point, location) = locate(tau);
-                        return Err(TrajectoryReject::CurveNotFinite {
-                            point,
-                            joint,
-                            quantity,
-                            location,
-                        });
-                    }
-                }
-                // Position: both bounds.
-                let (tau_min, value_min) = extreme(&segment, 0, Extreme::Min);
-                if value_min < limits.q_min_rad[joint] {
-                    let (point, location) = locate(tau_min);
-                    return Err(TrajectoryReject::BelowLimit {
-                        point,
-                        joint,
-                        quantity: Quantity::Position,
-                        value: value_min,
-                        limit: limits.q_min_rad[joint],
-                        location,
-                    });
-                }
-                let (tau_max, value_max) = extreme(&segment, 0, Extreme::Max);
-                if value_max > limits.q_max_rad[joint] {
-                    let (point, location) = locate(tau_max);
-                    return Err(TrajectoryReject::AboveLimit {
-                        point,
-                        joint,
-                        quantity: Quantity::Position,
-                        value: value_max,
-                        limit: limits.q_max_rad[joint],
-                        location,
-                    });
-                }
-                for (order, quantity, limit) in [
-                    (1, Quantity::Velocity, limits.qd_max_rad_s[joint]),
-                    (2, Quantity::Acceleration, limits.qdd_max_rad_s2[joint]),
-                    (3, Quantity::Jerk, limits.jerk_max_rad_s3[joint]),
-                ] {
-                    if !limit.is_finite() {
-                        continue;
-                    }
-                    let (tau, value) = extreme(&segment, order, Extreme::MaxAbs);
-                    if value.abs() > limit {
-                        let (point, location) = locate(tau);
-                        return Err(TrajectoryReject::AboveLimit {
-                            point,
-                            joint,
-                            quantity,
-                            value,
-                            limit,
-                            location,
-                        });
-                    }
-                }
+                check_segment(&segment, segment_idx, joint, self.t_s[segment_idx], limits)?;
             }
         }
         Ok(())
     }
+}
+
+/// The dense check of one segment of one joint (starting at point `segment_idx`, time
+/// `t0_s`): coefficients and every quantity finite, then the limits.
+fn check_segment(
+    segment: &Segment,
+    segment_idx: usize,
+    joint: usize,
+    t0_s: f64,
+    limits: &Limits,
+) -> Result<(), TrajectoryReject> {
+    segment.check_finite(segment_idx, joint)?;
+    let locate = |tau: f64| -> (usize, Location) {
+        if tau <= 0.0 {
+            (segment_idx, Location::AtPoint)
+        } else if tau >= 1.0 {
+            (segment_idx + 1, Location::AtPoint)
+        } else {
+            let t_s = t0_s + tau * segment.h_s;
+            (segment_idx, Location::AfterPoint { t_s })
+        }
+    };
+    // Every quantity must be finite on the whole segment, limited or not (a
+    // comparison with a NaN is false: it would pass every limit).
+    for (order, quantity) in [
+        (0, Quantity::Position),
+        (1, Quantity::Velocity),
+        (2, Quantity::Acceleration),
+        (3, Quantity::Jerk),
+    ] {
+        let (tau, value) = extreme(segment, order, Extreme::MaxAbs);
+        if !value.is_finite() {
+            let (point, location) = locate(tau);
+            return Err(TrajectoryReject::CurveNotFinite {
+                point,
+                joint,
+                quantity,
+                location,
+            });
+        }
+    }
+    // Position: both bounds.
+    let (tau_min, value_min) = extreme(segment, 0, Extreme::Min);
+    if value_min < limits.q_min_rad[joint] {
+        let (point, location) = locate(tau_min);
+        return Err(TrajectoryReject::BelowLimit {
+            point,
+            joint,
+            quantity: Quantity::Position,
+            value: value_min,
+            limit: limits.q_min_rad[joint],
+            location,
+        });
+    }
+    let (tau_max, value_max) = extreme(segment, 0, Extreme::Max);
+    if value_max > limits.q_max_rad[joint] {
+        let (point, location) = locate(tau_max);
+        return Err(TrajectoryReject::AboveLimit {
+            point,
+            joint,
+            quantity: Quantity::Position,
+            value: value_max,
+            limit: limits.q_max_rad[joint],
+            location,
+        });
+    }
+    for (order, quantity, limit) in [
+        (1, Quantity::Velocity, limits.qd_max_rad_s[joint]),
+        (2, Quantity::Acceleration, limits.qdd_max_rad_s2[joint]),
+        (3, Quantity::Jerk, limits.jerk_max_rad_s3[joint]),
+    ] {
+        if !limit.is_finite() {
+            continue;
+        }
+        let (tau, value) = extreme(segment, order, Extreme::MaxAbs);
+        if value.abs() > limit {
+            let (point, location) = locate(tau);
+            return Err(TrajectoryReject::AboveLimit {
+                point,
+                joint,
+                quantity,
+                value,
+                limit,
+                location,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// One cubic Hermite segment of one joint, from `(q0, qd0)` at `t0_s` to `(q1, qd1)` at
+/// `t0_s + h_s`: the curve a setpoint stream plays between two setpoints
+/// (`q(s) = h00 q0 + h10 h qd0 + h01 q1 + h11 h qd1`, `s = (t - t0) / h`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CubicHermite {
+    /// Start time (s; only for messages).
+    pub t0_s: f64,
+    /// Duration (s).
+    pub h_s: f64,
+    /// Start position (rad).
+    pub q0_rad: f64,
+    /// Start velocity (rad/s).
+    pub qd0_rad_s: f64,
+    /// End position (rad).
+    pub q1_rad: f64,
+    /// End velocity (rad/s).
+    pub qd1_rad_s: f64,
+}
+
+/// Checks a [`CubicHermite`] exactly as [`JointSpline::fill`] checks each of its segments:
+/// duration finite and > 0, coefficients and position to jerk finite on the whole curve, then
+/// `limits` (position, velocity, acceleration, jerk) at the curve's extremes. A rejection
+/// names `point` (the segment's start) and `joint`. Allocates nothing.
+pub fn check_cubic_hermite(
+    curve: &CubicHermite,
+    point: usize,
+    joint: usize,
+    limits: &Limits,
+) -> Result<(), TrajectoryReject> {
+    let (v0h, v1h) = (curve.qd0_rad_s * curve.h_s, curve.qd1_rad_s * curve.h_s);
+    let delta = curve.q1_rad - curve.q0_rad;
+    let segment = Segment {
+        b: [
+            curve.q0_rad,
+            v0h,
+            3.0 * delta - 2.0 * v0h - v1h,
+            -2.0 * delta + v0h + v1h,
+            0.0,
+            0.0,
+        ],
+        h_s: curve.h_s,
+    };
+    check_segment(&segment, point, joint, curve.t0_s, limits)
 }
 
 fn check_position(

@@ -21,7 +21,6 @@ use tdcim_shm_types::*;
 use crate::ring::{
     GatewayEnds, Handover, Reference, ReferenceSlot, RtCommand, SharedStatus, TelemetryRecord,
 };
-use crate::stream::StreamPoint;
 use crate::supervisor::{Request, State};
 use crate::upload::{CommitBase, Upload};
 use crate::{health, recorder};
@@ -414,7 +413,7 @@ pub fn run(
         period_s: settings.period_s,
         last: TelemetryFrame::zeroed(),
         mirrors: Vec::new(),
-        stream_last: None,
+        stream_check: crate::stream::StreamCheck::new(),
         stream_sent_at: None,
         health: health::Health::new(n_joints, settings.period_s, &settings.health),
         recorder: match settings.recorder {
@@ -706,8 +705,8 @@ struct ServerState {
     last: TelemetryFrame,
     /// Copies of the splines handed to the RT thread (id, spline), to splice onto.
     mirrors: Vec<(u32, JointSpline)>,
-    /// The newest accepted setpoint of the current stream.
-    stream_last: Option<StreamPoint>,
+    /// The current stream's accepted setpoints, as far as the curve checks need them.
+    stream_check: crate::stream::StreamCheck,
     /// When it was sent to the RT thread.
     stream_sent_at: Option<std::time::Instant>,
     /// TDC health indicators.
@@ -1223,93 +1222,29 @@ impl ServerState {
         let recent = self
             .stream_sent_at
             .is_some_and(|sent| sent.elapsed() < Duration::from_millis(50));
-        let mut previous = if state == STATE_RUNNING || recent {
-            self.stream_last
-        } else {
-            None
-        };
+        if !(state == STATE_RUNNING || recent) {
+            self.stream_check.reset();
+        }
         let limits = *self.upload.spline_limits();
-        let names = self.upload.joint_names();
-        for (point_idx, point) in points.iter().enumerate() {
-            let has_velocity = point.flags & POINT_FLAG_HAS_VELOCITY != 0;
-            for joint in 0..self.n_joints {
-                let name = names.get(joint).map(String::as_str).unwrap_or("?");
-                let q = point.q_rad[joint];
-                let qd = point.qd_rad_s[joint];
-                if !point.t_s.is_finite() || !q.is_finite() || (has_velocity && !qd.is_finite()) {
-                    return Err((
-                        REJECT_INVALID_TRAJECTORY,
-                        format!("setpoint {point_idx}, joint {name}: not a finite number"),
-                    ));
-                }
-                let (lower, upper) = (limits.q_min_rad[joint], limits.q_max_rad[joint]);
-                if q < lower || q > upper {
-                    return Err((
-                        REJECT_INVALID_TRAJECTORY,
-                        format!(
-                            "setpoint {point_idx}, joint {name}: position {q} rad outside [{lower}, {upper}] rad"
-                        ),
-                    ));
-                }
-                let qd_max = limits.qd_max_rad_s[joint];
-                if has_velocity && qd.abs() > qd_max {
-                    return Err((
-                        REJECT_INVALID_TRAJECTORY,
-                        format!(
-                            "setpoint {point_idx}, joint {name}: velocity {qd} rad/s exceeds limit {qd_max} rad/s"
-                        ),
-                    ));
-                }
-                match previous {
-                    Some(before) => {
-                        let dt = point.t_s - before.t_s;
-                        if dt.is_nan() || dt <= 0.0 {
-                            return Err((
-                                REJECT_INVALID_TRAJECTORY,
-                                format!(
-                                    "setpoint {point_idx}: time {} s is not after the previous setpoint's {} s",
-                                    point.t_s, before.t_s
-                                ),
-                            ));
-                        }
-                        let speed = (q - before.q_rad[joint]).abs() / dt;
-                        if speed > qd_max {
-                            return Err((
-                                REJECT_INVALID_TRAJECTORY,
-                                format!(
-                                    "setpoint {point_idx}, joint {name}: moving {speed} rad/s from the previous setpoint exceeds limit {qd_max} rad/s"
-                                ),
-                            ));
-                        }
-                    }
-                    None => {
-                        let distance = (q - self.last.q_des_rad[joint]).abs();
-                        if distance.is_nan() || distance > limits.start_tolerance_rad {
-                            return Err((
-                                REJECT_INVALID_TRAJECTORY,
-                                format!(
-                                    "setpoint {point_idx}, joint {name}: the first setpoint of a stream is {distance} rad from the held position, at most {} rad allowed",
-                                    limits.start_tolerance_rad
-                                ),
-                            ));
-                        }
-                    }
-                }
-            }
-            let stream_point = StreamPoint {
-                t_s: point.t_s,
-                q_rad: point.q_rad,
-                qd_rad_s: if has_velocity {
-                    point.qd_rad_s
-                } else {
-                    [0.0; MAX_JOINTS]
-                },
-                has_velocity,
-            };
+        // All points checked (on a copy) before any is queued: a rejected request queues none.
+        let mut check = self.stream_check;
+        crate::stream::check_setpoints(
+            points,
+            &mut check,
+            &limits,
+            self.upload.joint_names(),
+            self.n_joints,
+            &self.last.q_des_rad,
+        )
+        .map_err(|message| (REJECT_INVALID_TRAJECTORY, message))?;
+        for point in points {
+            let stream_point = crate::stream::stream_point(point);
             self.push(ends, RtCommand::Setpoint(stream_point))?;
-            self.stream_last = Some(stream_point);
+            // Passes: the same points passed on the copy.
+            let _ = self
+                .stream_check
+                .check(&stream_point, &limits, self.n_joints);
             self.stream_sent_at = Some(std::time::Instant::now());
-            previous = Some(stream_point);
         }
         Ok(String::new())
     }
