@@ -1,7 +1,8 @@
 //! The inertia ranges in the shipped tdcimd configurations (`daemon/config/*.toml`,
 //! `joints[].inertia_kg_m2`) are what `tdcim-plant-sim inertia` computes from the scenario
-//! they drive, over each file's position limits, and the scenario's Mbar passes them (both the
-//! daemon's decoupled check and the coupled `|| I - M^-1 Mbar ||` over the same box).
+//! each drives (`paper-scara-circle`; the CAN file `paper-scara-can`), over each file's
+//! position limits, and the scenario's Mbar passes them (both the daemon's decoupled check
+//! and the coupled `|| I - M^-1 Mbar ||` over the same box).
 
 #![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
 
@@ -16,12 +17,12 @@ fn workspace() -> &'static Path {
 
 #[test]
 fn shipped_configs_carry_the_scenario_plants_inertia_ranges() {
-    let scenario = Scenario::load(&workspace().join("scenarios/paper-scara-circle.toml")).unwrap();
-    for name in [
-        "paper-scara.toml",
-        "paper-scara-can.toml",
-        "full-example.toml",
+    for (name, scenario) in [
+        ("paper-scara.toml", "paper-scara-circle.toml"),
+        ("paper-scara-can.toml", "paper-scara-can.toml"),
+        ("full-example.toml", "paper-scara-circle.toml"),
     ] {
+        let scenario = Scenario::load(&workspace().join("scenarios").join(scenario)).unwrap();
         let text = std::fs::read_to_string(workspace().join("daemon/config").join(name)).unwrap();
         let config: toml::Value = toml::from_str(&text).unwrap();
         let joints = config["joints"].as_array().unwrap();
