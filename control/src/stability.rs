@@ -415,6 +415,232 @@ pub fn check_inertia_ranges(
     Ok(())
 }
 
+/// Inertias tried per joint range by [`check_closed_loop`] (geometric, both ends included).
+pub const CLOSED_LOOP_SAMPLES: usize = 9;
+/// The error left at the end of [`check_closed_loop`]'s run, as a fraction of its start.
+pub const CLOSED_LOOP_RESIDUAL: f64 = 0.01;
+/// The error [`check_closed_loop`] starts from, rad.
+const CLOSED_LOOP_INITIAL_ERROR_RAD: f64 = 1e-3;
+
+/// The gains and `Mbar` of a joint, together, do not bring the linear closed loop back to rest
+/// for some inertia in the joint's range (see [`check_closed_loop`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClosedLoopError {
+    /// Joint index.
+    pub joint_idx: usize,
+    /// The joint's `Mbar`, `kd`, `kp`.
+    pub mbar: f64,
+    /// Derivative gain (1/s).
+    pub kd: f64,
+    /// Proportional gain (1/s^2).
+    pub kp: f64,
+    /// The joint's inertia range (kg m^2).
+    pub range_kg_m2: [f64; 2],
+    /// The inertia in the range where the loop failed (kg m^2).
+    pub inertia_kg_m2: f64,
+    /// Largest `|e|` over the run's last tenth, as a fraction of the initial error (infinite
+    /// when the run diverged).
+    pub residual: f64,
+    /// How long the run lasted (s).
+    pub duration_s: f64,
+    /// Periods of actuation delay the run modelled.
+    pub actuation_delay_cycles: u8,
+}
+
+impl core::fmt::Display for ClosedLoopError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        use crate::config::Compact;
+        let [min, max] = self.range_kg_m2;
+        let left = if self.residual.is_finite() {
+            format!(
+                "keeps {:.1} % of a 1 mrad error after {:.2} s",
+                100.0 * self.residual,
+                self.duration_s
+            )
+        } else {
+            format!(
+                "diverges from a 1 mrad error within {:.2} s",
+                self.duration_s
+            )
+        };
+        write!(
+            f,
+            "mbar {} with kd {}, kp {} and inertia_kg_m2 [{min}, {max}]: on an inertia of {} \
+             kg m^2 the closed loop ({} period(s) of actuation delay, no torque limit) {left}, \
+             where at most {} % may remain (the gains and Mbar are not stable together for \
+             every inertia in the range)",
+            Compact(self.mbar),
+            Compact(self.kd),
+            Compact(self.kp),
+            Compact(self.inertia_kg_m2),
+            self.actuation_delay_cycles,
+            100.0 * CLOSED_LOOP_RESIDUAL
+        )
+    }
+}
+
+impl core::error::Error for ClosedLoopError {}
+
+/// What [`check_plant_bounds`] refused.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PlantBoundError {
+    /// The delay estimate's norm over the inertia range ([`check_inertia_ranges`]).
+    Inertia(InertiaBoundError),
+    /// The closed loop over the inertia range ([`check_closed_loop`]).
+    ClosedLoop(ClosedLoopError),
+}
+
+impl PlantBoundError {
+    /// The joint refused.
+    pub fn joint_idx(&self) -> usize {
+        match self {
+            PlantBoundError::Inertia(error) => error.joint_idx,
+            PlantBoundError::ClosedLoop(error) => error.joint_idx,
+        }
+    }
+}
+
+impl core::fmt::Display for PlantBoundError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            PlantBoundError::Inertia(error) => error.fmt(f),
+            PlantBoundError::ClosedLoop(error) => error.fmt(f),
+        }
+    }
+}
+
+impl core::error::Error for PlantBoundError {}
+
+/// Everything known about the plant, checked against `config`: [`check_inertia_ranges`],
+/// then [`check_closed_loop`]. Call after [`check_rate_bounds`].
+pub fn check_plant_bounds(
+    config: &crate::ControllerConfig,
+    ranges_kg_m2: &[Option<[f64; 2]>],
+) -> Result<(), PlantBoundError> {
+    check_inertia_ranges(config, ranges_kg_m2).map_err(PlantBoundError::Inertia)?;
+    check_closed_loop(config, ranges_kg_m2).map_err(PlantBoundError::ClosedLoop)
+}
+
+/// The slowest time constant of the desired error dynamics `s^2 + kd s + kp` (s).
+fn design_time_constant_s(kd: f64, kp: f64) -> f64 {
+    let discriminant = kd * kd - 4.0 * kp;
+    if discriminant >= 0.0 {
+        // Both roots real: the slow one is (kd - sqrt(kd^2 - 4 kp)) / 2 = 2 kp / (kd + sqrt).
+        (kd + discriminant.sqrt()) / (2.0 * kp)
+    } else {
+        2.0 / kd
+    }
+}
+
+/// The closed loop of `config` as it will run, on a pure inertia anywhere in each joint's
+/// range: the controller itself (its law, `Mbar`, gains, estimator, `actuation_delay_cycles`)
+/// with the torque limit lifted (the linear loop), on decoupled rigid joints with the torque
+/// held over the period and applied `actuation_delay_cycles` periods late, from a 1 mrad
+/// error at rest on a held reference. For [`CLOSED_LOOP_SAMPLES`] inertias of each range the
+/// error must have fallen below [`CLOSED_LOOP_RESIDUAL`] of its start over the run's last
+/// tenth; the run lasts 20 time constants of the desired dynamics (at least 10 s, at most
+/// 60 s: slow but stable sets pass, as a stop must come to rest anyway). This catches what the rate bounds (derived for `Mbar` = the inertia) and the
+/// delay-estimate norm (which says nothing about the gains) cannot see together: a set that
+/// passes both and still never comes to rest. Joints without a range, or with `kp = 0` (no
+/// return to the reference by design), are not run. Call it after
+/// [`check_rate_bounds`] and [`check_inertia_ranges`]. It allocates nothing but is not for a
+/// control cycle: up to `CLOSED_LOOP_SAMPLES x 60 s` of steps.
+pub fn check_closed_loop(
+    config: &crate::ControllerConfig,
+    ranges_kg_m2: &[Option<[f64; 2]>],
+) -> Result<(), ClosedLoopError> {
+    let n_joints = config.n_joints.min(crate::MAX_JOINTS);
+    let period_s = config.nominal_period.0 as f64 * 1e-9;
+    if !(period_s > 0.0) {
+        return Ok(());
+    }
+    for joint_idx in 0..n_joints {
+        let Some(range) = ranges_kg_m2.get(joint_idx).copied().flatten() else {
+            continue;
+        };
+        let joint = config.joints[joint_idx];
+        if !(joint.kp > 0.0 && joint.kd > 0.0 && range[0] > 0.0 && range[1] >= range[0]) {
+            continue;
+        }
+        // Each joint alone: the controller repeats its previous torques for every joint when
+        // one joint's is not finite, so a diverging joint would freeze the others.
+        let mut single = *config;
+        single.n_joints = 1;
+        single.joints[0] = crate::JointGains {
+            torque_limit_nm: f64::INFINITY,
+            ..joint
+        };
+        let duration_s = (20.0 * design_time_constant_s(joint.kd, joint.kp)).clamp(10.0, 60.0);
+        for sample_idx in 0..CLOSED_LOOP_SAMPLES {
+            let fraction = sample_idx as f64 / (CLOSED_LOOP_SAMPLES - 1) as f64;
+            let inertia_kg_m2 = range[0] * (range[1] / range[0]).powf(fraction);
+            let residual = residual_after(&single, inertia_kg_m2, duration_s);
+            if !(residual <= CLOSED_LOOP_RESIDUAL) {
+                return Err(ClosedLoopError {
+                    joint_idx,
+                    mbar: joint.mbar,
+                    kd: joint.kd,
+                    kp: joint.kp,
+                    range_kg_m2: range,
+                    inertia_kg_m2,
+                    residual: if residual.is_finite() {
+                        residual
+                    } else {
+                        f64::INFINITY
+                    },
+                    duration_s,
+                    actuation_delay_cycles: config.actuation_delay_cycles,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The largest `|e|` over the last tenth of `duration_s`, as a fraction of the initial
+/// error, of `single` (one joint) on a pure inertia (see [`check_closed_loop`]); NaN when the
+/// controller refuses the configuration or the run diverged.
+fn residual_after(single: &crate::ControllerConfig, inertia_kg_m2: f64, duration_s: f64) -> f64 {
+    use crate::{Controller, MAX_ACTUATION_DELAY_CYCLES, Nanos, StepInput, StepOutput};
+    let Ok(mut controller) = Controller::new(*single) else {
+        return f64::NAN;
+    };
+    let period_s = single.nominal_period.0 as f64 * 1e-9;
+    let n_steps = (duration_s / period_s).ceil() as usize;
+    let tail_start = n_steps - n_steps / 10;
+    let delay = usize::from(
+        single
+            .actuation_delay_cycles
+            .min(MAX_ACTUATION_DELAY_CYCLES),
+    );
+    let mut input = StepInput::ZERO;
+    let mut output = StepOutput::ZERO;
+    input.dt = single.nominal_period;
+    let mut q_rad = -CLOSED_LOOP_INITIAL_ERROR_RAD;
+    let mut qd_rad_s = 0.0;
+    // Commanded torques of the last `delay` + 1 steps, oldest first.
+    let mut pending_nm = [0.0; MAX_ACTUATION_DELAY_CYCLES as usize + 1];
+    let mut tail_max_rad: f64 = 0.0;
+    for step_idx in 0..n_steps {
+        input.now = Nanos(single.nominal_period.0.saturating_mul(step_idx as u64 + 1));
+        input.q_rad[0] = q_rad;
+        input.qd_rad_s[0] = qd_rad_s;
+        controller.step(&input, &mut output);
+        pending_nm.copy_within(1..=delay, 0);
+        pending_nm[delay] = output.tau_nm[0];
+        let accel = pending_nm[0] / inertia_kg_m2;
+        q_rad += qd_rad_s * period_s + 0.5 * accel * period_s * period_s;
+        qd_rad_s += accel * period_s;
+        if !q_rad.is_finite() {
+            return f64::NAN;
+        }
+        if step_idx >= tail_start {
+            tail_max_rad = tail_max_rad.max(q_rad.abs());
+        }
+    }
+    tail_max_rad / CLOSED_LOOP_INITIAL_ERROR_RAD
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -517,5 +743,96 @@ mod tests {
         assert_eq!(check_inertia_ranges(&config, &[ranges[0], None]), Ok(()));
         config.kind = crate::ControllerKind::Pd;
         assert_eq!(check_inertia_ranges(&config, &ranges), Ok(()));
+    }
+
+    fn paper(kind: crate::ControllerKind, mbar: [f64; 2], delay: u8) -> crate::ControllerConfig {
+        let mut config = crate::ControllerConfig::new(kind, &mbar);
+        config.actuation_delay_cycles = delay;
+        for joint in &mut config.joints[..2] {
+            joint.kd = 20.0;
+            joint.kp = 100.0;
+        }
+        config
+    }
+
+    /// The shipped configurations' ranges (daemon/config/paper-scara*.toml).
+    const PAPER_RANGES: [Option<[f64; 2]>; 2] = [Some([0.2616, 0.3878]), Some([0.031, 0.031])];
+
+    #[test]
+    fn the_paper_gains_settle_on_every_inertia_of_the_range_with_and_without_delay() {
+        use crate::ControllerKind::{Pd, Tdc, Tdcim};
+        for delay in [0, 1] {
+            for (kind, mbar) in [
+                (Tdc, [0.1, 0.025]),
+                (Tdcim, [0.03, 0.0058]),
+                (Pd, [0.3, 0.031]),
+            ] {
+                let config = paper(kind, mbar, delay);
+                assert_eq!(
+                    check_closed_loop(&config, &PAPER_RANGES),
+                    Ok(()),
+                    "{kind:?} delay {delay}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn sets_that_pass_both_bounds_but_never_settle_are_refused() {
+        use crate::ControllerKind::{Tdc, Tdcim};
+        // Found by tests/tests/set_params_props.rs: each passes check_rate_bounds and
+        // check_inertia_ranges, and the real controller on the elbow never comes to rest.
+        let mut high_kp = paper(Tdc, [0.1, 0.0058], 0);
+        high_kp.joints[1].kp = 1e5;
+        let mut high_kd = paper(Tdc, [0.1, 0.05], 0);
+        high_kd.joints[1].kd = 1000.0;
+        let heavy_tdcim = paper(Tdcim, [0.03, 0.05], 0);
+        for config in [high_kp, high_kd, heavy_tdcim] {
+            assert_eq!(check_rate_bounds(&config), Ok(()));
+            assert_eq!(check_inertia_ranges(&config, &PAPER_RANGES), Ok(()));
+            let error = check_closed_loop(&config, &PAPER_RANGES).unwrap_err();
+            assert_eq!(error.joint_idx, 1, "{error}");
+            assert_eq!(error.inertia_kg_m2, 0.031);
+        }
+        // The message: the numbers, the inertia, what remains, the bound.
+        let error = check_closed_loop(&heavy_tdcim, &PAPER_RANGES).unwrap_err();
+        let text = error.to_string();
+        assert!(
+            text.starts_with(
+                "mbar 0.05 with kd 20, kp 100 and inertia_kg_m2 [0.031, 0.031]: on an inertia \
+                 of 0.031 kg m^2 the closed loop (0 period(s) of actuation delay, no torque \
+                 limit) "
+            ),
+            "{text}"
+        );
+        assert!(
+            text.ends_with(
+                "diverges from a 1 mrad error within 10.00 s, where at most 1 % may remain (the \
+                 gains and Mbar are not stable together for every inertia in the range)"
+            ),
+            "{text}"
+        );
+        let mut slow = paper(Tdc, [0.1, 0.0058], 0);
+        slow.joints[1].kp = 1e5;
+        let text = check_closed_loop(&slow, &PAPER_RANGES)
+            .unwrap_err()
+            .to_string();
+        assert!(text.contains(" within 10.00 s, where"), "{text}");
+        // A pure inertia with one period of actuation delay (CAN): TDCIM paired with it
+        // settles on the rigid joints of docs/can.md.
+        let rigid: [Option<[f64; 2]>; 2] = [Some([0.1, 0.1]), Some([0.03, 0.03])];
+        assert_eq!(
+            check_closed_loop(&paper(Tdcim, [0.03, 0.0058], 1), &rigid),
+            Ok(())
+        );
+    }
+
+    #[test]
+    fn joints_without_a_range_or_without_kp_are_not_run() {
+        let mut config = paper(crate::ControllerKind::Tdc, [0.1, 0.0058], 0);
+        config.joints[1].kp = 1e5;
+        assert_eq!(check_closed_loop(&config, &[PAPER_RANGES[0], None]), Ok(()));
+        config.joints[1].kp = 0.0;
+        assert_eq!(check_closed_loop(&config, &PAPER_RANGES), Ok(()));
     }
 }

@@ -559,13 +559,6 @@ impl DaemonConfig {
         if let Err(error) = self.controller_config().validate() {
             return fail("joints / controller", error.to_string());
         }
-        // Mbar against the plant's inertia range (the TDC condition, decoupled).
-        if let Err(error) = self.check_inertia(&self.controller_config()) {
-            return fail(
-                &format!("joints[{}].mbar", error.joint_idx),
-                self.inertia_message(&error),
-            );
-        }
         // The gains must give a stable sampled error dynamics at this rate.
         if let Err(error) = tdcim_control::stability::check_rate_bounds(&self.controller_config()) {
             let joint_idx = error.joint_idx();
@@ -576,6 +569,18 @@ impl DaemonConfig {
             return fail(
                 &format!("joints[{joint_idx}].{}", error.field()),
                 format!("joint {name}: {error}"),
+            );
+        }
+        // Mbar against the plant's inertia range (the TDC condition, decoupled), then the
+        // closed loop over that range.
+        if let Err(error) = self.check_inertia(&self.controller_config()) {
+            let field = match error {
+                tdcim_control::stability::PlantBoundError::Inertia(_) => "mbar",
+                tdcim_control::stability::PlantBoundError::ClosedLoop(_) => "inertia_kg_m2",
+            };
+            return fail(
+                &format!("joints[{}].{field}", error.joint_idx()),
+                self.inertia_message(&error),
             );
         }
         if self.backend.kind == BackendKind::Can {
@@ -735,20 +740,21 @@ impl DaemonConfig {
             .collect()
     }
 
-    /// `tdcim_control::stability::check_inertia_ranges` of `config` (this file's, or the
-    /// `--trajectory` scenario's gains) against this file's inertia ranges.
+    /// `tdcim_control::stability::check_plant_bounds` of `config` (this file's, or the
+    /// `--trajectory` scenario's gains) against this file's inertia ranges: the delay
+    /// estimate's norm, then the closed loop over the range.
     pub fn check_inertia(
         &self,
         config: &ControllerConfig,
-    ) -> Result<(), tdcim_control::stability::InertiaBoundError> {
-        tdcim_control::stability::check_inertia_ranges(config, &self.inertia_ranges())
+    ) -> Result<(), tdcim_control::stability::PlantBoundError> {
+        tdcim_control::stability::check_plant_bounds(config, &self.inertia_ranges())
     }
 
-    /// The message of an inertia bound error, with the joint's name.
-    pub fn inertia_message(&self, error: &tdcim_control::stability::InertiaBoundError) -> String {
+    /// The message of a plant bound error, with the joint's name.
+    pub fn inertia_message(&self, error: &tdcim_control::stability::PlantBoundError) -> String {
         let name = self
             .joints
-            .get(error.joint_idx)
+            .get(error.joint_idx())
             .map_or("?", |joint| joint.name.as_str());
         format!("joint {name}: {error}")
     }
@@ -880,7 +886,19 @@ mbar = 0.0058
             "{}",
             error.message
         );
-        parse(&ranged.replace("mbar = 0.03\n", "mbar = 0.4953\n")).unwrap();
+        // Just below it the norm holds, but the closed loop with these gains does not settle
+        // at the range's ends: refused by the closed-loop check, keyed to the range.
+        let error = parse(&ranged.replace("mbar = 0.03\n", "mbar = 0.4953\n")).unwrap_err();
+        assert_eq!(error.key.as_deref(), Some("joints[0].inertia_kg_m2"));
+        assert!(
+            error.message.starts_with(
+                "joint shoulder: mbar 0.4953 with kd 20, kp 100 and inertia_kg_m2 [0.2477, 0.3877]: \
+                 on an inertia of "
+            ),
+            "{}",
+            error.message
+        );
+        parse(&ranged.replace("mbar = 0.03\n", "mbar = 0.3\n")).unwrap();
         // PD has no delay estimate: not checked.
         let pd = format!("[controller]\nkind = \"pd\"\n{ranged}")
             .replace("mbar = 0.0058", "mbar = 0.07");

@@ -1360,10 +1360,12 @@ pub fn merge_params(
         )
     })?;
     // And Mbar against the plant's inertia range, where the configuration gives one.
-    tdcim_control::stability::check_inertia_ranges(&config, inertia_ranges).map_err(|error| {
+    // ... and the closed loop over that range: gains and Mbar that pass both bounds and still
+    // never come to rest.
+    tdcim_control::stability::check_plant_bounds(&config, inertia_ranges).map_err(|error| {
         (
             REJECT_INVALID_ARGUMENT,
-            format!("joint {}: {error}", joint_name(error.joint_idx)),
+            format!("joint {}: {error}", joint_name(error.joint_idx())),
         )
     })?;
     Ok(config)

@@ -3,8 +3,9 @@
 //! reaches the RT thread) on the paper SCARA's configuration, over generated masks and values
 //! (in range, at and past every bound, zero, negative, huge, tiny, NaN, ±inf). Every set is
 //! either refused with `invalid-argument` and a message naming the joint, the parameter, its
-//! value and the bound it breaks (the rate bounds, and for TDC and TDCIM Mbar against the
-//! configured inertia ranges), or accepted; an accepted set breaks no bound, and the real
+//! value and the bound it breaks (the rate bounds, for TDC and TDCIM Mbar against the
+//! configured inertia ranges, and the closed loop over those ranges, checked against this
+//! file's own loop), or accepted; an accepted set breaks no bound, and the real
 //! controller with it, stepping on a rigid inertia plant inside the configuration's
 //! assumption (inertia = Mbar, the one the rate bounds are derived for), gives finite torques
 //! within the torque limits in every cycle and an error bounded by the sampled loop's own
@@ -150,7 +151,70 @@ fn violations(
     {
         broken.push((None, "tde_cutoff_hz", cutoff_hz));
     }
+    // Only a set that breaks nothing else is run in closed loop over the inertia ranges (nine
+    // inertias per range, geometric, both ends).
+    if broken.is_empty() {
+        for (joint_idx, joint) in config.joints[..config.n_joints].iter().enumerate() {
+            let Some([min, max]) = ranges[joint_idx] else {
+                continue;
+            };
+            if joint.kp == 0.0 {
+                continue;
+            }
+            let unsettled = (0..9).any(|sample| {
+                let inertia = min * (max / min).powf(sample as f64 / 8.0);
+                closed_loop_residual(config, joint_idx, inertia) > 0.01
+            });
+            if unsettled {
+                broken.push((Some(joint_idx), "mbar", joint.mbar));
+            }
+        }
+    }
     broken
+}
+
+/// The closed-loop oracle (`docs/safety.md`, "Mbar against the plant"): joint `joint_idx` of
+/// `config` alone, torque limit lifted, on a pure inertia with the torque held over the period
+/// (exact for a pure inertia), 1 mrad off a held reference at rest, for
+/// `clamp(20 time constants of s^2 + kd s + kp, 10 s, 60 s)`: the largest |e| over the last
+/// tenth as a fraction of 1 mrad (infinite if it diverged).
+fn closed_loop_residual(config: &ControllerConfig, joint_idx: usize, inertia_kg_m2: f64) -> f64 {
+    let joint = config.joints[joint_idx];
+    let discriminant = joint.kd * joint.kd - 4.0 * joint.kp;
+    let time_constant_s = if discriminant >= 0.0 {
+        1.0 / ((joint.kd - discriminant.sqrt()) / 2.0)
+    } else {
+        2.0 / joint.kd
+    };
+    let duration_s = (20.0 * time_constant_s).clamp(10.0, 60.0);
+    let mut single = *config;
+    single.n_joints = 1;
+    single.joints[0] = joint;
+    single.joints[0].torque_limit_nm = f64::INFINITY;
+    let mut controller = Controller::new(single).unwrap();
+    let dt = 1e-3;
+    let n = (duration_s / dt).ceil() as usize;
+    let mut input = StepInput::ZERO;
+    let mut output = StepOutput::ZERO;
+    input.dt = single.nominal_period;
+    let (mut q, mut qd) = (-1e-3f64, 0.0f64);
+    let mut tail: f64 = 0.0;
+    for k in 0..n {
+        input.now = tdcim_control::Nanos(1_000_000 * (k as u64 + 1));
+        input.q_rad[0] = q;
+        input.qd_rad_s[0] = qd;
+        controller.step(&input, &mut output);
+        let accel = output.tau_nm[0] / inertia_kg_m2;
+        q += qd * dt + 0.5 * accel * dt * dt;
+        qd += accel * dt;
+        if !q.is_finite() {
+            return f64::INFINITY;
+        }
+        if k >= n - n / 10 {
+            tail = tail.max(q.abs());
+        }
+    }
+    tail / 1e-3
 }
 
 /// What the request does to the paper configuration, by the wire protocol's definition.
@@ -240,6 +304,28 @@ fn check_refusal(
             _ => "a finite number >= 0",
         };
         prop_assert!(rest.ends_with(allowed), "{message}");
+    } else if field == "mbar" && rest.starts_with(&format!("mbar {value_text} with kd ")) {
+        // `stability::check_closed_loop`: the oracle's own run at the inertia it names
+        // leaves more than 1 % of the error.
+        let inertia: f64 = rest
+            .split("on an inertia of ")
+            .nth(1)
+            .and_then(|tail| tail.split(' ').next())
+            .and_then(|number| number.parse().ok())
+            .ok_or_else(|| TestCaseError::fail(format!("no inertia: {message}")))?;
+        let [min, max] = ranges[joint_idx].unwrap();
+        prop_assert!((min..=max).contains(&inertia), "{message}");
+        let residual = closed_loop_residual(config, joint_idx, inertia);
+        prop_assert!(
+            residual > 0.01,
+            "the oracle's loop settles ({residual}): {message}"
+        );
+        prop_assert!(
+            rest.ends_with(
+                "(the gains and Mbar are not stable together for every inertia in the range)"
+            ),
+            "{message}"
+        );
     } else if field == "mbar" {
         // `stability::check_inertia_ranges`.
         let [min, max] = ranges[joint_idx].unwrap();
@@ -430,6 +516,22 @@ proptest! {
                 prop_assert!(broken.is_empty(), "accepted, but breaks {:?}", broken);
                 prop_assert_eq!(config, expected);
                 closed_loop(&config)?;
+                // Accepted: the loop settles at both ends of each joint's inertia range.
+                for joint_idx in 0..2 {
+                    let joint = config.joints[joint_idx];
+                    if let Some([min, max]) = ranges[joint_idx]
+                        && joint.kp > 0.0
+                    {
+                        for inertia in [min, max] {
+                            let residual = closed_loop_residual(&config, joint_idx, inertia);
+                            prop_assert!(
+                                residual <= 0.01,
+                                "accepted, but joint {} keeps {residual} of its error on {inertia}",
+                                NAMES[joint_idx]
+                            );
+                        }
+                    }
+                }
             }
         }
     }
