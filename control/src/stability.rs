@@ -550,8 +550,7 @@ pub fn check_closed_loop(
     ranges_kg_m2: &[Option<[f64; 2]>],
 ) -> Result<(), ClosedLoopError> {
     let n_joints = config.n_joints.min(crate::MAX_JOINTS);
-    let period_s = config.nominal_period.0 as f64 * 1e-9;
-    if !(period_s > 0.0) {
+    if config.nominal_period.0 == 0 {
         return Ok(());
     }
     for joint_idx in 0..n_joints {
@@ -575,7 +574,8 @@ pub fn check_closed_loop(
             let fraction = sample_idx as f64 / (CLOSED_LOOP_SAMPLES - 1) as f64;
             let inertia_kg_m2 = range[0] * (range[1] / range[0]).powf(fraction);
             let residual = residual_after(&single, inertia_kg_m2, duration_s);
-            if !(residual <= CLOSED_LOOP_RESIDUAL) {
+            // NaN (diverged, or a configuration the controller refuses) fails too.
+            if residual.is_nan() || residual > CLOSED_LOOP_RESIDUAL {
                 return Err(ClosedLoopError {
                     joint_idx,
                     mbar: joint.mbar,
@@ -790,12 +790,12 @@ mod tests {
         for config in [high_kp, high_kd, heavy_tdcim] {
             assert_eq!(check_rate_bounds(&config), Ok(()));
             assert_eq!(check_inertia_ranges(&config, &PAPER_RANGES), Ok(()));
-            let error = check_closed_loop(&config, &PAPER_RANGES).unwrap_err();
+            let error = check_closed_loop(&config, &PAPER_RANGES).expect_err("never settles");
             assert_eq!(error.joint_idx, 1, "{error}");
             assert_eq!(error.inertia_kg_m2, 0.031);
         }
         // The message: the numbers, the inertia, what remains, the bound.
-        let error = check_closed_loop(&heavy_tdcim, &PAPER_RANGES).unwrap_err();
+        let error = check_closed_loop(&heavy_tdcim, &PAPER_RANGES).expect_err("never settles");
         let text = error.to_string();
         assert!(
             text.starts_with(
@@ -815,7 +815,7 @@ mod tests {
         let mut slow = paper(Tdc, [0.1, 0.0058], 0);
         slow.joints[1].kp = 1e5;
         let text = check_closed_loop(&slow, &PAPER_RANGES)
-            .unwrap_err()
+            .expect_err("never settles")
             .to_string();
         assert!(text.contains(" within 10.00 s, where"), "{text}");
         // A pure inertia with one period of actuation delay (CAN): TDCIM paired with it
