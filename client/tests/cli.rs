@@ -169,6 +169,7 @@ fn test_status() -> StatusReport {
     status.position_max_rad = [f64::INFINITY; MAX_JOINTS];
     status.velocity_limit_rad_s = [f64::INFINITY; MAX_JOINTS];
     status.acceleration_limit_rad_s2 = [f64::INFINITY; MAX_JOINTS];
+    status.jerk_limit_rad_s3 = [f64::INFINITY; MAX_JOINTS];
     status
 }
 
