@@ -2,13 +2,18 @@
 # tests/vm/cases/tdcimd_can.sh: vcan cases for tdcimd's CAN backend (`[backend] kind = "can"`),
 # sourced by tests/vm/vcan-suite.sh (which provides $iface, $plant_sim, $work, $root,
 # expect_frames, expect_none, n_lines). Each case starts its own candump, emulated drives
-# (`tdcim-plant-sim serve --can`) and tdcimd at 25 Hz ($TDCIM_VM_CAN_RATE_HZ; the circle at
-# 250 Hz, $TDCIM_VM_CIRCLE_RATE_HZ), and stops them. No timing assertions:
+# (`tdcim-plant-sim serve --can`) and tdcimd at 25 Hz ($TDCIM_VM_CAN_RATE_HZ), and stops them. No timing assertions:
 # the VM's clock is emulated; the checks are frames, bytes, states and counters.
 
 can_rate_hz=${TDCIM_VM_CAN_RATE_HZ:-25}
 can_period_us=$((1000000 / can_rate_hz))
 can_miss_limit=3
+# The controller the daemon runs, and the actuation delay it pairs. At 25 Hz the daemon's
+# closed-loop check (docs/safety.md) refuses TDCIM whatever the delay, and TDC paired with one
+# period (on a pure inertia in the range the loop does not settle: the 25 Hz following-error
+# fault of an earlier session); TDC unpaired settles. Shipped: TDCIM, 1, at 1 kHz.
+can_controller=tdc
+can_delay=0
 tdcimd_bin=$(dirname "$plant_sim")/tdcimd
 can_dir=$work/can
 
@@ -27,7 +32,13 @@ can_config() {
         -e 's/^enable_timeout_ms = .*/enable_timeout_ms = 10000/' \
         -e 's/^lock_memory = .*/lock_memory = false/' \
         -e 's/^cpu_dma_latency = .*/cpu_dma_latency = false/' \
+        -e "s/^kind = \"tdcim\"/kind = \"$can_controller\"/" \
+        -e "s/^actuation_delay_cycles = 1/actuation_delay_cycles = $can_delay/" \
         "$root/daemon/config/paper-scara-can.toml" >"$can_dir/tdcimd.toml"
+    if [[ $can_controller == tdc ]]; then
+        # Table II's TDC Mbar.
+        sed -i -e 's/^mbar = 0.03$/mbar = 0.1/' -e 's/^mbar = 0.0058$/mbar = 0.025/' "$can_dir/tdcimd.toml"
+    fi
     printf '\n[safety]\nsensor_max_age_us = %d\n' $((can_period_us * can_miss_limit)) >>"$can_dir/tdcimd.toml"
     # The VM's root is the host's, read-only: the flight recorder writes next to the logs.
     printf '\n[recorder]\ndir = "%s"\n' "$can_dir/recordings" >>"$can_dir/tdcimd.toml"
@@ -38,16 +49,8 @@ can_config() {
     # emulated CPU must integrate a period well within one.
     local substeps=$(( can_period_us / 400 > 20 ? can_period_us / 400 : 20 ))
     sed -e "s/^period_s = 0.001 .*/period_s = $period_s/" -e "s/^substeps = .*/substeps = $substeps/" \
+        -e "/^# Synchronous RPDOs/{n;s/^actuation_delay_cycles = 1$/actuation_delay_cycles = $can_delay/}" \
         "$root/scenarios/paper-scara-can.toml" >"$can_dir/circle-vm.toml"
-}
-
-# can_rate RATE_HZ MISS_LIMIT: the cases that follow run at RATE_HZ, MISS_LIMIT late cycles
-# in a row make a fault (and a sensor frame may be that many periods old).
-can_rate() {
-    can_rate_hz=$1
-    can_period_us=$((1000000 / can_rate_hz))
-    can_miss_limit=$2
-    can_config
 }
 
 # can_start [TDCIMD ARGS...]: candump, drives and tdcimd; waits for READY (10 good cycles) and
@@ -191,23 +194,17 @@ case_extra_tdcimd_power_on() {
 
 n_lines_can() { wc -l <"$can_log"; }
 
-# The circle runs TDCIM, as the shipped CAN config does, at $TDCIM_VM_CIRCLE_RATE_HZ (250 Hz):
-# TDCIM needs a short delay L (offline on this plant it diverges at 100 Hz and below with the
-# paper's gains, docs/can.md), and 250 Hz is what TCG sustains; the other cases run at 25 Hz.
-circle_rate_hz=${TDCIM_VM_CIRCLE_RATE_HZ:-250}
-
+# The circle runs TDC at the suite's 25 Hz, unpaired (see can_controller above). TDCIM, the
+# shipped CAN controller, needs a short period (the daemon's closed-loop check accepts it from
+# 250 Hz unpaired, at 1 kHz paired), and under TCG the drives do not answer a 4 ms SYNC in
+# time (bring-up fails with "TPDO missing" even on an idle host): TDCIM over CAN is
+# tests/tests/can_chain.rs (socketpair, lockstep, 1 kHz).
 case_extra_tdcimd_circle() {
-    local suite_rate_hz=$can_rate_hz
-    # TCG delivers a TPDO up to ~15 ms late: at 4 ms a period that is several cycles.
-    can_rate "$circle_rate_hz" 10
-    local status=0
-    circle_case || status=1
-    can_rate "$suite_rate_hz" 3
-    return $status
+    circle_case
 }
 
 circle_case() {
-    can_start --trajectory "$can_dir/circle-vm.toml" --controller tdcim \
+    can_start --trajectory "$can_dir/circle-vm.toml" --controller "$can_controller" \
         --telemetry-csv "$can_dir/telemetry.csv" || { can_stop; return 1; }
     local ok=0
     can_wait_log "TrajectoryDone|trajectory done" 60 || ok=1
@@ -226,7 +223,7 @@ circle_case() {
     # rate run offline in this VM (no bound on timing): the socketpair test shows the two
     # bit-identical when no TPDO is late; here emulation adds late TPDOs.
     local offline_deg measured_deg
-    offline_deg=$("$plant_sim" offline "$can_dir/circle-vm.toml" --controller tdcim --json |
+    offline_deg=$("$plant_sim" offline "$can_dir/circle-vm.toml" --controller "$can_controller" --json |
         awk -F': ' '/"max_error_deg"/ { v = $2 + 0; if (v > m) m = v } END { printf "%.4f", m }')
     measured_deg=$(awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i ~ /^e_rad_/) c[++n] = i; next }
         { for (k = 1; k <= n; k++) { v = $(c[k]); if (v < 0) v = -v; if (v > m) m = v } }
