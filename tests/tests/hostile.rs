@@ -206,12 +206,15 @@ fn a_finite_trajectory_with_a_non_finite_reference_faults_and_never_runs() {
         }
     }
     assert_eq!(running_rows, 0, "Running rows with a bad reference");
-    let log = daemon.stderr();
-    assert!(
+    // The supervisor thread logs the transition from the event ring, after the status says
+    // Fault: wait for the line, do not race it.
+    let logged = |log: &str| {
         log.contains("fault bad-reference")
-            && log.contains("reference position NaN rad is not finite"),
-        "{log}"
-    );
+            && log.contains("reference position NaN rad is not finite")
+    };
+    wait_until(Duration::from_secs(30), || logged(&daemon.stderr()));
+    let log = daemon.stderr();
+    assert!(logged(&log), "{log}");
     assert!(
         !log.contains("TrajectoryDone") && !log.contains("trajectory done"),
         "{log}"
