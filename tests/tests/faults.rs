@@ -1301,10 +1301,13 @@ fn a_dump_that_cannot_be_written_is_an_error_and_leaves_nothing() {
         .map(|entry| entry.unwrap().file_name())
         .collect();
     assert!(left.is_empty(), "left behind: {left:?}");
+    // The recorder thread logs the failure: wait for the line rather than race its write.
+    let logged = |log: &str| {
+        log.contains("flight recorder: ")
+            && log.contains("No space left on device")
+            && log.contains("(1 failures so far)")
+    };
+    wait_until(Duration::from_secs(30), || logged(&daemon.stderr()));
     let log = daemon.stderr();
-    assert!(
-        log.contains("flight recorder: ") && log.contains("No space left on device"),
-        "{log}"
-    );
-    assert!(log.contains("(1 failures so far)"), "{log}");
+    assert!(logged(&log), "{log}");
 }
