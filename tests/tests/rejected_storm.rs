@@ -715,6 +715,11 @@ fn a_storm_of_rejected_requests_leaves_the_running_motion_bit_identical() {
         .filter(|row| row.len() == storm_csv.header.len())
     {
         assert_ne!(row[state], STATE_FAULT.to_string(), "a fault: {row:?}");
+        // The motion under test: a Ready row at the end may miss its frame when the daemon
+        // stops (on SIGTERM a lockstep cycle waits only 20 ms for the plant's answer).
+        if row[state] != STATE_RUNNING.to_string() {
+            continue;
+        }
         let row_flags: u32 = row[flags].parse().unwrap();
         assert_eq!(
             row_flags & TELEMETRY_FLAG_SENSOR_MISS,
