@@ -3,6 +3,7 @@
 //! allocator wraps the system one).
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use tdcim_control::MAX_JOINTS;
@@ -15,10 +16,22 @@ struct CountingAllocator;
 
 static N_ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Set on the measuring thread only: the test harness's own threads allocate whenever they
+    /// like (1 run in 10 counted 4 of theirs, as in `zero_alloc.rs`).
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    if COUNTING.try_with(Cell::get).unwrap_or(false) {
+        N_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 // SAFETY: forwards every call unchanged to the system allocator; only counts.
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        N_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -27,7 +40,7 @@ unsafe impl GlobalAlloc for CountingAllocator {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        N_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         // SAFETY: same contract as the caller's.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -63,6 +76,7 @@ fn fill_splice_stop_and_sample_do_not_allocate() {
     let mut checksum = 0.0;
 
     let before = N_ALLOCATIONS.load(Ordering::Relaxed);
+    COUNTING.with(|counting| counting.set(true));
     for interpolation in [
         Interpolation::CubicNatural,
         Interpolation::CubicAtRest,
@@ -101,6 +115,7 @@ fn fill_splice_stop_and_sample_do_not_allocate() {
                 .is_err()
         );
     }
+    COUNTING.with(|counting| counting.set(false));
     let n_allocations = N_ALLOCATIONS.load(Ordering::Relaxed) - before;
     std::hint::black_box(checksum);
     assert_eq!(
