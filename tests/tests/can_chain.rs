@@ -176,9 +176,19 @@ fn circle_over_can(kind: ControllerKind, chain: &Chain) -> CircleRun {
             config.watchdog_timeout_ns = 0;
             let mut drives = CanDrives::new(&scenario, &[node(1), node(2)], config).unwrap();
             let mut link = SocketLink::from_socket(drive_side).unwrap();
+            let mut stop_seen: Option<std::time::Instant> = None;
             drives
-                .run(&mut link, Duration::from_millis(1), &mut |_| {
-                    stop.load(Ordering::Relaxed)
+                .run(&mut link, Duration::from_millis(1), &mut |drives| {
+                    // Stop once the master's disable frames have been handled (an event, not
+                    // a sleep), with 60 s as the failure bound only.
+                    if !stop.load(Ordering::Relaxed) {
+                        return false;
+                    }
+                    let since = *stop_seen.get_or_insert_with(std::time::Instant::now);
+                    drives.drives().iter().all(|drive| {
+                        drive.drive_state() == DriveState::SwitchOnDisabled
+                            && drive.nmt_state() == EmulatorNmt::PreOperational
+                    }) || since.elapsed() > Duration::from_secs(60)
                 })
                 .unwrap();
             drives
@@ -245,8 +255,6 @@ fn circle_over_can(kind: ControllerKind, chain: &Chain) -> CircleRun {
     status.shutdown.store(true, Ordering::Relaxed);
     rt_loop.run_cycles(rate_hz * 2);
     assert!(rt_loop.ended());
-    // The disable frames are on their way: the drive thread handles them before it stops.
-    std::thread::sleep(Duration::from_millis(20));
     stop.store(true, Ordering::Relaxed);
     let drives = drive_thread.join().unwrap();
     let offline = offline::run(&scenario, kind, None, &mut |_| {}).unwrap();
