@@ -14,6 +14,7 @@
 mod config;
 mod controller;
 mod filter;
+mod spec;
 pub mod spline;
 pub mod stability;
 pub mod trajectory;
@@ -24,6 +25,7 @@ pub use config::{
 };
 pub use controller::{Controller, Diagnostics, StepInput, StepOutput, StepStatus};
 pub use filter::LowPass;
+pub use spec::{ControllerSpec, MbarSpec, SpecError, check_per_joint};
 
 /// The largest number of joints one controller drives. The shared-memory ABI uses the same bound.
 pub const MAX_JOINTS: usize = 16;

@@ -3,11 +3,10 @@
 //! depend on tdcim-plant-sim; it reads the TOML as a table, so the numbers it feeds its
 //! controller are exactly those `tdcim-plant-sim offline` uses.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
 use tdcim_control::trajectory::{Trajectory, TrajectorySpec};
-use tdcim_control::{AccelSource, ControllerConfig, ControllerKind, JointGains, Nanos, TdcimForm};
+use tdcim_control::{ControllerConfig, ControllerKind, ControllerSpec, Nanos};
 
 /// What `--trajectory <scenario.toml>` provides.
 #[derive(Debug, Clone)]
@@ -19,47 +18,65 @@ pub struct ScenarioTrajectory {
     /// The validated reference.
     pub trajectory: Trajectory,
     /// Controller gains of the scenario for each kind are built by [`Self::controller_config`].
-    controller: ControllerPart,
+    controller: ControllerSpec,
 }
 
-#[derive(Debug, Clone, Deserialize)]
-struct ControllerPart {
-    kd: Vec<f64>,
-    kp: Vec<f64>,
-    #[serde(default)]
-    torque_limit_nm: Vec<f64>,
-    #[serde(default)]
-    accel_source: AccelSource,
-    #[serde(default)]
-    tdcim_form: TdcimForm,
-    #[serde(default)]
-    tde_cutoff_hz: Option<f64>,
-    #[serde(default)]
-    accel_cutoff_hz: Option<f64>,
-    #[serde(default)]
-    actuation_delay_cycles: Option<u8>,
-    mbar: MbarPart,
+/// A scenario file `--trajectory` cannot use; the message names the file and, where one is at
+/// fault, the key.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file cannot be read.
+    #[error("{}: cannot read: {error}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        error: std::io::Error,
+    },
+    /// The file is not TOML.
+    #[error("{}: {message}", path.display())]
+    Syntax {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message.
+        message: String,
+    },
+    /// A key is missing or its value is wrong.
+    #[error("{}: key `{key}`: {message}", path.display())]
+    Key {
+        /// The file.
+        path: PathBuf,
+        /// The dotted key.
+        key: String,
+        /// What is wrong and what is expected.
+        message: String,
+    },
 }
 
-#[derive(Debug, Clone, Deserialize)]
-struct MbarPart {
-    tdc: Vec<f64>,
-    tdcim: Vec<f64>,
-    #[serde(default)]
-    pd: Vec<f64>,
-}
-
-fn key_error(path: &Path, key: &str, message: impl std::fmt::Display) -> anyhow::Error {
-    anyhow::anyhow!("{}: key `{key}`: {message}", path.display())
+fn key_error(path: &Path, key: &str, message: impl std::fmt::Display) -> ScenarioError {
+    ScenarioError::Key {
+        path: path.to_path_buf(),
+        key: key.to_string(),
+        message: message.to_string(),
+    }
 }
 
 impl ScenarioTrajectory {
     /// Reads `path`.
-    pub fn load(path: &Path) -> anyhow::Result<ScenarioTrajectory> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|error| anyhow::anyhow!("{}: cannot read: {error}", path.display()))?;
-        let table: toml::Table = toml::from_str(&text)
-            .map_err(|error| anyhow::anyhow!("{}: {error}", path.display()))?;
+    pub fn load(path: &Path) -> Result<ScenarioTrajectory, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|error| ScenarioError::Read {
+            path: path.to_path_buf(),
+            error,
+        })?;
+        Self::parse(path, &text)
+    }
+
+    /// Reads a scenario given as text; `path` is only used in messages.
+    pub fn parse(path: &Path, text: &str) -> Result<ScenarioTrajectory, ScenarioError> {
+        let table: toml::Table = toml::from_str(text).map_err(|error| ScenarioError::Syntax {
+            path: path.to_path_buf(),
+            message: error.to_string(),
+        })?;
         let joint_names: Vec<String> = table
             .get("joints")
             .cloned()
@@ -83,36 +100,15 @@ impl ScenarioTrajectory {
             .map_err(|error| key_error(path, "trajectory", error))?;
         let trajectory = Trajectory::new(&spec, joint_names.len())
             .map_err(|error| key_error(path, "trajectory", error))?;
-        let controller: ControllerPart = table
+        let controller: ControllerSpec = table
             .get("controller")
             .cloned()
             .ok_or_else(|| key_error(path, "controller", "missing"))?
             .try_into()
             .map_err(|error| key_error(path, "controller", error))?;
-        let n_joints = joint_names.len();
-        for (key, values, allow_empty) in [
-            ("controller.kd", &controller.kd, false),
-            ("controller.kp", &controller.kp, false),
-            (
-                "controller.torque_limit_nm",
-                &controller.torque_limit_nm,
-                true,
-            ),
-            ("controller.mbar.tdc", &controller.mbar.tdc, false),
-            ("controller.mbar.tdcim", &controller.mbar.tdcim, false),
-            ("controller.mbar.pd", &controller.mbar.pd, true),
-        ] {
-            if !(values.len() == n_joints || (allow_empty && values.is_empty())) {
-                return Err(key_error(
-                    path,
-                    key,
-                    format!(
-                        "{} values, expected {n_joints} (one per joint)",
-                        values.len()
-                    ),
-                ));
-            }
-        }
+        controller
+            .check(joint_names.len())
+            .map_err(|error| key_error(path, error.key, error.message))?;
         Ok(ScenarioTrajectory {
             joint_names,
             period,
@@ -128,36 +124,10 @@ impl ScenarioTrajectory {
     }
 
     /// The scenario's controller for `kind`, built exactly as plant-sim's offline run builds it
-    /// (same `Mbar` choice, gains, limits, acceleration source, cut-off, gap threshold 50 L).
+    /// (one [`ControllerSpec`] for both).
     pub fn controller_config(&self, kind: ControllerKind) -> ControllerConfig {
-        let part = &self.controller;
-        let mbar: &[f64] = match kind {
-            ControllerKind::Tdc => &part.mbar.tdc,
-            ControllerKind::Tdcim => &part.mbar.tdcim,
-            ControllerKind::Pd if part.mbar.pd.is_empty() => &part.mbar.tdc,
-            ControllerKind::Pd => &part.mbar.pd,
-        };
-        let mut config = ControllerConfig::new(kind, mbar);
-        config.tdcim_form = part.tdcim_form;
-        config.accel_source = part.accel_source;
-        config.tde_cutoff_hz = part.tde_cutoff_hz;
-        config.accel_cutoff_hz = part.accel_cutoff_hz;
-        config.actuation_delay_cycles = part.actuation_delay_cycles.unwrap_or(0);
-        config.nominal_period = self.period;
-        config.max_dt = Nanos(self.period.0.saturating_mul(50));
-        for joint_idx in 0..self.joint_names.len() {
-            config.joints[joint_idx] = JointGains {
-                mbar: mbar.get(joint_idx).copied().unwrap_or(f64::NAN),
-                kd: part.kd[joint_idx],
-                kp: part.kp[joint_idx],
-                torque_limit_nm: part
-                    .torque_limit_nm
-                    .get(joint_idx)
-                    .copied()
-                    .unwrap_or(f64::INFINITY),
-            };
-        }
-        config
+        self.controller
+            .config(kind, None, self.period, self.joint_names.len())
     }
 }
 
@@ -178,5 +148,33 @@ mod tests {
         assert_eq!(config.joints[1].torque_limit_nm, 10.0);
         assert_eq!(config.max_dt, Nanos(50_000_000));
         config.validate().unwrap();
+    }
+
+    #[test]
+    fn typo_in_controller_is_refused_naming_the_key() {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-scara-circle.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        // A key plant-sim refuses must not be accepted here either.
+        let text = text.replacen("\nkd = ", "\nkdd = 1.0\nkd = ", 1);
+        let message = ScenarioTrajectory::parse(Path::new("typo.toml"), &text)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            message.starts_with("typo.toml: key `controller`: unknown field `kdd`"),
+            "{message}"
+        );
+        let text = std::fs::read_to_string(&path).unwrap().replacen(
+            "\ntdcim = ",
+            "\ntdcm = [1.0, 1.0]\ntdcim = ",
+            1,
+        );
+        let message = ScenarioTrajectory::parse(Path::new("typo.toml"), &text)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            message.starts_with("typo.toml: key `controller`: unknown field `tdcm`"),
+            "{message}"
+        );
     }
 }

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use tdcim_control::trajectory::{Trajectory, TrajectorySpec};
 use tdcim_control::{
-    AccelSource, ControllerConfig, ControllerKind, JointGains, MAX_JOINTS, Nanos, TdcimForm,
+    ControllerConfig, ControllerKind, ControllerSpec, MAX_JOINTS, Nanos, check_per_joint,
 };
 
 use crate::drive::DriveSpec;
@@ -53,7 +53,7 @@ struct ScenarioFile {
     #[serde(default)]
     initial: InitialSection,
     trajectory: TrajectorySpec,
-    controller: ControllerSection,
+    controller: ControllerSpec,
     #[serde(default)]
     drive: Option<DriveSpec>,
 }
@@ -88,35 +88,6 @@ struct InitialSection {
     offset_rad: Vec<f64>,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ControllerSection {
-    kd: Vec<f64>,
-    kp: Vec<f64>,
-    #[serde(default)]
-    torque_limit_nm: Vec<f64>,
-    #[serde(default)]
-    accel_source: AccelSource,
-    #[serde(default)]
-    tdcim_form: TdcimForm,
-    #[serde(default)]
-    tde_cutoff_hz: Option<f64>,
-    #[serde(default)]
-    accel_cutoff_hz: Option<f64>,
-    #[serde(default)]
-    actuation_delay_cycles: u8,
-    mbar: MbarSection,
-}
-
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct MbarSection {
-    tdc: Vec<f64>,
-    tdcim: Vec<f64>,
-    #[serde(default)]
-    pd: Vec<f64>,
-}
-
 /// A loaded, validated scenario.
 #[derive(Debug, Clone)]
 pub struct Scenario {
@@ -149,17 +120,7 @@ pub struct Scenario {
     /// The drive chain between controller and plant (`[drive]`); `None`: the controller's
     /// torque reaches the plant at once and the `[sensor]` alone measures.
     pub drive: Option<DriveSpec>,
-    kd: Vec<f64>,
-    kp: Vec<f64>,
-    torque_limit_nm: Vec<f64>,
-    accel_source: AccelSource,
-    tdcim_form: TdcimForm,
-    tde_cutoff_hz: Option<f64>,
-    accel_cutoff_hz: Option<f64>,
-    actuation_delay_cycles: u8,
-    mbar_tdc: Vec<f64>,
-    mbar_tdcim: Vec<f64>,
-    mbar_pd: Vec<f64>,
+    controller: ControllerSpec,
 }
 
 impl Scenario {
@@ -192,37 +153,16 @@ impl Scenario {
                 format!("{n_joints} joints, expected 1..={MAX_JOINTS}"),
             ));
         }
-        let check_len = |key: &str, values: &[f64], allow_empty: bool| {
-            if (allow_empty && values.is_empty()) || values.len() == n_joints {
-                Ok(())
-            } else {
-                Err(fail(
-                    key,
-                    format!(
-                        "{} values, expected {n_joints} (one per joint)",
-                        values.len()
-                    ),
-                ))
-            }
-        };
-        for (key, values, allow_empty) in [
-            ("controller.kd", &file.controller.kd, false),
-            ("controller.kp", &file.controller.kp, false),
-            (
-                "controller.torque_limit_nm",
-                &file.controller.torque_limit_nm,
-                true,
-            ),
-            ("controller.mbar.tdc", &file.controller.mbar.tdc, false),
-            ("controller.mbar.tdcim", &file.controller.mbar.tdcim, false),
-            ("controller.mbar.pd", &file.controller.mbar.pd, true),
-            ("initial.offset_rad", &file.initial.offset_rad, true),
-        ] {
-            check_len(key, values, allow_empty)?;
-            if let Some(value) = values.iter().find(|value| !value.is_finite()) {
-                return Err(fail(key, format!("{value} is not a finite number")));
-            }
-        }
+        file.controller
+            .check(n_joints)
+            .map_err(|error| fail(error.key, error.message))?;
+        check_per_joint(
+            "initial.offset_rad",
+            &file.initial.offset_rad,
+            n_joints,
+            true,
+        )
+        .map_err(|error| fail(error.key, error.message))?;
         if file.friction.len() != n_joints {
             return Err(fail(
                 "friction",
@@ -278,17 +218,7 @@ impl Scenario {
             trajectory_spec: file.trajectory,
             trajectory,
             drive: file.drive,
-            kd: file.controller.kd,
-            kp: file.controller.kp,
-            torque_limit_nm: file.controller.torque_limit_nm,
-            accel_source: file.controller.accel_source,
-            tdcim_form: file.controller.tdcim_form,
-            tde_cutoff_hz: file.controller.tde_cutoff_hz,
-            accel_cutoff_hz: file.controller.accel_cutoff_hz,
-            actuation_delay_cycles: file.controller.actuation_delay_cycles,
-            mbar_tdc: file.controller.mbar.tdc,
-            mbar_tdcim: file.controller.mbar.tdcim,
-            mbar_pd: file.controller.mbar.pd,
+            controller: file.controller,
         };
         // Build every part once so that a bad value fails here, naming its section.
         scenario
@@ -319,12 +249,7 @@ impl Scenario {
 
     /// The scenario's `Mbar` for a controller kind (PD falls back to TDC's).
     pub fn mbar(&self, kind: ControllerKind) -> &[f64] {
-        match kind {
-            ControllerKind::Tdc => &self.mbar_tdc,
-            ControllerKind::Tdcim => &self.mbar_tdcim,
-            ControllerKind::Pd if self.mbar_pd.is_empty() => &self.mbar_tdc,
-            ControllerKind::Pd => &self.mbar_pd,
-        }
+        self.controller.mbar(kind)
     }
 
     /// The controller configuration for a kind, optionally with another `Mbar`.
@@ -333,28 +258,8 @@ impl Scenario {
         kind: ControllerKind,
         mbar: Option<&[f64]>,
     ) -> ControllerConfig {
-        let mbar = mbar.unwrap_or(self.mbar(kind));
-        let mut config = ControllerConfig::new(kind, mbar);
-        config.tdcim_form = self.tdcim_form;
-        config.accel_source = self.accel_source;
-        config.tde_cutoff_hz = self.tde_cutoff_hz;
-        config.accel_cutoff_hz = self.accel_cutoff_hz;
-        config.actuation_delay_cycles = self.actuation_delay_cycles;
-        config.nominal_period = self.period;
-        config.max_dt = Nanos(self.period.0.saturating_mul(50));
-        for joint_idx in 0..self.n_joints() {
-            config.joints[joint_idx] = JointGains {
-                mbar: mbar.get(joint_idx).copied().unwrap_or(f64::NAN),
-                kd: self.kd[joint_idx],
-                kp: self.kp[joint_idx],
-                torque_limit_nm: self
-                    .torque_limit_nm
-                    .get(joint_idx)
-                    .copied()
-                    .unwrap_or(f64::INFINITY),
-            };
-        }
-        config
+        self.controller
+            .config(kind, mbar, self.period, self.n_joints())
     }
 
     /// A plant in its initial state (reference at t = 0 plus the initial offset).

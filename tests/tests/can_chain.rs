@@ -9,7 +9,7 @@ use std::os::fd::OwnedFd;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use socketcan::CanSocket;
@@ -129,19 +129,11 @@ fn circle_over_can(kind: ControllerKind, chain: &Chain) -> CircleRun {
     settings.master.enable_timeout_ns = 20_000_000_000;
     // The daemon's view of the scenario: its trajectory and, for `kind`, its gains; for TDCIM
     // exactly the shipped configuration's controller.
-    static RUN_NUMBER: AtomicU64 = AtomicU64::new(0);
-    let scenario_text_path = std::env::temp_dir().join(format!(
-        "tdcim-can-chain-{}-{}.toml",
-        std::process::id(),
-        RUN_NUMBER.fetch_add(1, Ordering::Relaxed)
-    ));
     let mut text = std::fs::read_to_string(repo_path(chain.file)).unwrap();
     for (from, to) in &chain.edits {
         text = text.replace(from, to);
     }
-    std::fs::write(&scenario_text_path, text).unwrap();
-    let trajectory = ScenarioTrajectory::load(&scenario_text_path).unwrap();
-    std::fs::remove_file(&scenario_text_path).unwrap();
+    let trajectory = ScenarioTrajectory::parse(&repo_path(chain.file), &text).unwrap();
     let mut controller: ControllerConfig = trajectory.controller_config(kind);
     controller.nominal_period = Nanos(loop_period_ns);
     controller.max_dt = Nanos(loop_period_ns * 50);
