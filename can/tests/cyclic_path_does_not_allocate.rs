@@ -4,48 +4,14 @@
 
 #![allow(clippy::unwrap_used)]
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
+use tdcim_alloc_count::{CountingAllocator, Counts, measure};
 use tdcim_can::emulator::{DriveEmulator, DriveEmulatorConfig};
 use tdcim_can::master::{AxisConfig, Master, MasterConfig, MasterPhase};
 use tdcim_can::scaling::AxisScaling;
 use tdcim_can::{FrameBuffer, NodeId};
 
-thread_local! {
-    static N_ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-struct CountingAllocator;
-
-// SAFETY: every method forwards to `System` with the caller's arguments unchanged, so
-// `System`'s guarantees carry over; the counter is a const-initialised thread-local
-// `Cell`, which neither allocates nor re-enters the allocator.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = N_ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
-        // SAFETY: same contract as our caller's: `layout` has non-zero size.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: `ptr` was allocated by `System.alloc` above with this `layout`.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = N_ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
-        // SAFETY: `ptr`/`layout` come from `System` via this allocator; caller upholds `new_size`.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
-
-fn allocations() -> u64 {
-    N_ALLOCATIONS.with(Cell::get)
-}
 
 const CYCLE_NS: u64 = 1_000_000;
 
@@ -112,28 +78,27 @@ fn operational_cycles_do_not_allocate() {
     }
     assert_eq!(phase, MasterPhase::Operational);
 
-    let before = allocations();
-    for cycle_idx in 0..2000u32 {
-        let torque_nm = f64::from(cycle_idx % 100) * 0.1;
-        for (drive_idx, drive) in drives.iter_mut().enumerate() {
-            drive
-                .set_physical_state(
-                    f64::from(cycle_idx) * 1e-3,
-                    1.0,
-                    torque_nm * drive_idx as f64,
-                )
-                .unwrap();
+    let ((), counts) = measure(|| {
+        for cycle_idx in 0..2000u32 {
+            let torque_nm = f64::from(cycle_idx % 100) * 0.1;
+            for (drive_idx, drive) in drives.iter_mut().enumerate() {
+                drive
+                    .set_physical_state(
+                        f64::from(cycle_idx) * 1e-3,
+                        1.0,
+                        torque_nm * drive_idx as f64,
+                    )
+                    .unwrap();
+            }
+            phase = run_cycle(now_ns, &[torque_nm, -torque_nm], &mut master, &mut drives);
+            now_ns += CYCLE_NS;
         }
-        phase = run_cycle(now_ns, &[torque_nm, -torque_nm], &mut master, &mut drives);
-        now_ns += CYCLE_NS;
-    }
-    let n_allocations = allocations() - before;
+    });
     assert_eq!(phase, MasterPhase::Operational, "{:?}", master.fault());
-    assert_eq!(n_allocations, 0);
+    assert_eq!(counts, Counts::ZERO);
     assert!(master.feedback().iter().all(|f| f.fresh));
     // The counter works: a heap allocation on this thread is seen.
-    let counted_before = allocations();
-    let boxed = std::hint::black_box(Box::new(7u64));
+    let (boxed, counts) = measure(|| std::hint::black_box(Box::new(7u64)));
     assert_eq!(*boxed, 7);
-    assert_eq!(allocations(), counted_before + 1);
+    assert_eq!(counts.allocations, 1);
 }

@@ -8,10 +8,8 @@
 
 #![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
@@ -29,43 +27,7 @@ use tdcimd::supervisor::Request;
 use tdcimd::supervisor::State;
 use tdcimd::sys;
 
-struct CountingAllocator;
-
-static N_ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-
-fn count() {
-    if ARMED.with(Cell::get) {
-        N_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-// SAFETY: forwards every call unchanged to the system allocator; only counts.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        count();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
+use tdcim_alloc_count::{CountingAllocator, Counts, measure};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -249,17 +211,14 @@ fn ten_thousand_cycles_without_allocation_or_page_fault() {
     assert_eq!(rt_loop.state(), State::Running);
 
     let (minor_before, _) = sys::thread_page_faults();
-    ARMED.with(|armed| armed.set(true));
-    rt_loop.run_cycles(10_000);
-    ARMED.with(|armed| armed.set(false));
+    let ((), counts) = measure(|| rt_loop.run_cycles(10_000));
     let (minor_after, _) = sys::thread_page_faults();
-    let n_allocations = N_ALLOCATIONS.load(Ordering::Relaxed);
 
     stop.store(true, Ordering::Relaxed);
     plant.join().unwrap();
     let totals = rt_loop.totals();
     println!(
-        "{} cycles, {} sensor misses, {n_allocations} allocator calls, {} minor page faults",
+        "{} cycles, {} sensor misses, {counts:?} allocator calls, {} minor page faults",
         totals.cycles,
         totals.sensor_misses,
         minor_after - minor_before
@@ -267,7 +226,7 @@ fn ten_thousand_cycles_without_allocation_or_page_fault() {
     assert_eq!(totals.cycles, 11_000);
     assert_eq!(totals.sensor_misses, 0);
     assert_eq!(rt_loop.state(), State::Running);
-    assert_eq!(n_allocations, 0, "allocator calls inside the loop");
+    assert_eq!(counts, Counts::ZERO, "allocator calls inside the loop");
     assert_eq!(
         minor_after - minor_before,
         0,
@@ -389,34 +348,42 @@ fn spline_splice_stop_and_stream_without_allocation_or_page_fault() {
 
     let mut setpoint = StreamPoint::ZERO;
     let (minor_before, _) = sys::thread_page_faults();
-    ARMED.with(|armed| armed.set(true));
-    // Splice (junction at t = 3 s, about 2 000 cycles in).
-    let pushed_splice = gateway_ends.slots_in.push(splice_slot).is_ok();
-    rt_loop.run_cycles(3_000);
-    let spliced_running = rt_loop.state() == State::Running;
-    // Controlled stop (minimum-jerk, >= 0.5 s), then Ready.
-    let pushed_stop = gateway_ends
-        .commands
-        .push(RtCommand::Request(Request::Stop))
-        .is_ok();
-    rt_loop.run_cycles(1_000);
-    let stopped = rt_loop.state() == State::Ready;
-    // A 1 kHz setpoint stream for 1 s, then silence: starves, stops, Ready.
-    let mut streamed = true;
-    for idx in 0..1_000 {
-        setpoint.t_s = idx as f64 * 1e-3;
-        setpoint.q_rad[0] = 1e-4 * idx as f64;
-        streamed &= gateway_ends
-            .commands
-            .push(RtCommand::Setpoint(setpoint))
-            .is_ok();
-        rt_loop.run_cycles(1);
-    }
-    let was_streaming = rt_loop.streaming();
-    rt_loop.run_cycles(2_000);
-    ARMED.with(|armed| armed.set(false));
+    let ((pushed_splice, spliced_running, pushed_stop, stopped, streamed, was_streaming), counts) =
+        measure(|| {
+            // Splice (junction at t = 3 s, about 2 000 cycles in).
+            let pushed_splice = gateway_ends.slots_in.push(splice_slot).is_ok();
+            rt_loop.run_cycles(3_000);
+            let spliced_running = rt_loop.state() == State::Running;
+            // Controlled stop (minimum-jerk, >= 0.5 s), then Ready.
+            let pushed_stop = gateway_ends
+                .commands
+                .push(RtCommand::Request(Request::Stop))
+                .is_ok();
+            rt_loop.run_cycles(1_000);
+            let stopped = rt_loop.state() == State::Ready;
+            // A 1 kHz setpoint stream for 1 s, then silence: starves, stops, Ready.
+            let mut streamed = true;
+            for idx in 0..1_000 {
+                setpoint.t_s = idx as f64 * 1e-3;
+                setpoint.q_rad[0] = 1e-4 * idx as f64;
+                streamed &= gateway_ends
+                    .commands
+                    .push(RtCommand::Setpoint(setpoint))
+                    .is_ok();
+                rt_loop.run_cycles(1);
+            }
+            let was_streaming = rt_loop.streaming();
+            rt_loop.run_cycles(2_000);
+            (
+                pushed_splice,
+                spliced_running,
+                pushed_stop,
+                stopped,
+                streamed,
+                was_streaming,
+            )
+        });
     let (minor_after, _) = sys::thread_page_faults();
-    let n_allocations = N_ALLOCATIONS.load(Ordering::Relaxed);
 
     stop.store(true, Ordering::Relaxed);
     plant.join().unwrap();
@@ -437,7 +404,7 @@ fn spline_splice_stop_and_stream_without_allocation_or_page_fault() {
         .iter()
         .any(|event| matches!(event, Event::StreamStarved { .. }));
     println!(
-        "{} cycles, {n_allocations} allocator calls, {} minor page faults, events {seen:?}",
+        "{} cycles, {counts:?} allocator calls, {} minor page faults, events {seen:?}",
         rt_loop.totals().cycles,
         minor_after - minor_before
     );
@@ -448,7 +415,7 @@ fn spline_splice_stop_and_stream_without_allocation_or_page_fault() {
     assert!(was_streaming, "the stream was followed");
     assert!(starved_event, "the stream starved");
     assert_eq!(rt_loop.state(), State::Ready);
-    assert_eq!(n_allocations, 0, "allocator calls inside the loop");
+    assert_eq!(counts, Counts::ZERO, "allocator calls inside the loop");
     assert_eq!(
         minor_after - minor_before,
         0,

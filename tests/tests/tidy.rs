@@ -1,6 +1,7 @@
 //! Tidy checks over the source tree: every Rust file opens with a `//!` line saying what it is
-//! for, and production `unsafe` appears only in the daemon's `sys` module (test code and
-//! counting allocators are exempt; clippy still demands a `// SAFETY:` comment on each block).
+//! for, and production `unsafe` appears only in the daemon's `sys` module (test code and the
+//! test-only counting allocator crate `alloc-count` are exempt; clippy still demands a
+//! `// SAFETY:` comment on each block).
 
 use std::path::{Path, PathBuf};
 
@@ -72,8 +73,12 @@ fn unsafe_code_lives_only_in_the_daemon_sys_module_and_test_allocators() {
             let relative = path.strip_prefix(&root).unwrap_or(path);
             let is_allowed = relative.components().any(|part| {
                 let part = part.as_os_str();
-                part == "sys.rs" || part == "sys" || part == "tests" || part == "benches"
-            }) || text.contains("#[global_allocator]");
+                part == "sys.rs"
+                    || part == "sys"
+                    || part == "tests"
+                    || part == "benches"
+                    || part == "alloc-count"
+            });
             !is_allowed
                 && text.lines().any(|line| {
                     let code = line.split("//").next().unwrap_or("");
