@@ -10,9 +10,9 @@ static ALLOCATOR: CountingAllocator = CountingAllocator;
 #[test]
 fn counts_allocations_and_deallocations_of_the_armed_thread_only() {
     let (length, counts) = measure(|| {
-        let mut values = Vec::with_capacity(1);
-        values.push(1u8);
-        values.push(2u8); // grows: one realloc
+        let mut values = std::hint::black_box(Vec::with_capacity(1));
+        values.extend_from_slice(&[1u8]);
+        values.extend_from_slice(&[2u8]); // grows: one realloc
         let length = values.len();
         drop(values);
         length
