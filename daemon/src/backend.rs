@@ -366,14 +366,26 @@ pub fn open_plant(
             Ok(Plant::from(ports))
         }
         crate::config::BackendKind::Can => {
-            let settings = CanSettings::from_config(config).map_err(|(key, message)| {
+            let config_error = |(key, message): (String, String)| {
                 BackendError::Can(CanBackendError::Config(format!("{key}: {message}")))
-            })?;
+            };
+            let mut settings = CanSettings::from_config(config).map_err(config_error)?;
+            if lockstep {
+                settings = settings
+                    .lockstep(u64::from(config.cycle.lockstep_timeout_ms) * 1_000_000)
+                    .map_err(config_error)?;
+            }
             let mut backend =
                 CanBackend::open(&settings, can_reporter).map_err(BackendError::Can)?;
-            // SDO steps at one per period, plus the enable timeout and a margin.
+            // SDO steps at one per period, plus the enable timeout and a margin (in lockstep
+            // a step may wait its whole receive window).
+            let step_ns = if settings.lockstep {
+                settings.receive_window_ns
+            } else {
+                settings.master.cycle_period_ns
+            };
             let timeout = Duration::from_nanos(
-                settings.master.cycle_period_ns * 64
+                step_ns * 64
                     + settings.master.enable_timeout_ns
                     + settings.master.sdo_timeout_ns * 4,
             )

@@ -140,10 +140,14 @@ pub struct CanSettings {
     pub axes: Vec<AxisConfig>,
     /// Master settings (cycle period, heartbeat, timeouts, miss limit, velocity TPDO).
     pub master: MasterConfig,
-    /// Receive window after SYNC, ns (`loop.sensor_deadline_us`).
+    /// Receive window after SYNC, ns (`loop.sensor_deadline_us`; in lockstep
+    /// `loop.lockstep_timeout_ms`).
     pub receive_window_ns: u64,
     /// Loop rate, Hz (for the bus-load arithmetic).
     pub rate_hz: u32,
+    /// Lockstep (`tdcimd --lockstep`): the SYNC is the simulated clock of emulated drives,
+    /// so bring-up waits for each SYNC's TPDOs as the loop does (see [`CanSettings::lockstep`]).
+    pub lockstep: bool,
 }
 
 impl CanSettings {
@@ -255,11 +259,32 @@ impl CanSettings {
             master,
             receive_window_ns: u64::from(config.cycle.sensor_deadline_us) * 1_000,
             rate_hz: config.cycle.rate_hz,
+            lockstep: false,
         };
         if let Err(message) = settings.bus_load() {
             return fail("backend", message);
         }
         Ok(settings)
+    }
+
+    /// The settings for lockstep (`tdcimd --lockstep` over CAN): drives that integrate one
+    /// period per SYNC, as `tdcim-plant-sim serve --can` does, so that the next SYNC goes out
+    /// as soon as the loop has answered instead of on the wall clock. Every SYNC waits up to
+    /// `lockstep_timeout_ns` for its TPDOs (a miss after that, as in the loop), bring-up
+    /// included. Refused without the velocity TPDO: the master's position difference divides
+    /// by the wall-clock time between SYNCs, which lockstep does not keep.
+    pub fn lockstep(mut self, lockstep_timeout_ns: u64) -> Result<CanSettings, (String, String)> {
+        if !self.master.velocity_tpdo {
+            return Err((
+                "backend.velocity_tpdo".to_string(),
+                "false is invalid with --lockstep, expected true (the velocity differenced \
+                 from positions needs SYNCs paced by the clock)"
+                    .to_string(),
+            ));
+        }
+        self.receive_window_ns = lockstep_timeout_ns;
+        self.lockstep = true;
+        Ok(self)
     }
 
     /// The worst-case bus load of the cyclic traffic, or why it is over budget (both with
@@ -542,6 +567,7 @@ pub struct CanBackend {
     start_ns: u64,
     receive_deadline_ns: u64,
     receive_window_ns: u64,
+    lockstep: bool,
     period_ns: u64,
     torques_nm: [f64; MAX_AXES],
     sensor_seq: u64,
@@ -611,6 +637,7 @@ impl CanBackend {
             start_ns: 0,
             receive_deadline_ns: 0,
             receive_window_ns: settings.receive_window_ns,
+            lockstep: settings.lockstep,
             period_ns: settings.master.cycle_period_ns,
             torques_nm: [0.0; MAX_AXES],
             sensor_seq: 0,
@@ -697,7 +724,15 @@ impl CanBackend {
                 self.log_identities();
                 return Ok(());
             }
-            let window_end_ns = now_ns + self.receive_window_ns.max(100_000).min(period_ns);
+            // A cyclic step waits for its TPDOs within the receive window: at most a period
+            // on the clock, the whole window in lockstep (the drives answer the SYNC, not the
+            // clock). SDO steps take one period.
+            let window_ns = if self.lockstep && self.cycle_open {
+                self.receive_window_ns
+            } else {
+                self.receive_window_ns.max(100_000).min(period_ns)
+            };
+            let window_end_ns = now_ns + window_ns;
             while sys::monotonic_ns() < window_end_ns {
                 if self.poll_at(sys::monotonic_ns(), &mut scratch) {
                     break;

@@ -999,6 +999,34 @@ mbar = 0.0058
     }
 
     #[test]
+    fn lockstep_over_can_waits_for_each_sync_and_needs_the_velocity_tpdo() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/paper-scara-can.toml");
+        let shipped = std::fs::read_to_string(&path).unwrap();
+        let config = parse(&shipped).unwrap();
+        let settings = crate::can_backend::CanSettings::from_config(&config).unwrap();
+        assert!(!settings.lockstep);
+        assert_eq!(settings.receive_window_ns, 500_000, "sensor_deadline_us");
+        let lockstep = settings.lockstep(200_000_000).unwrap();
+        assert!(lockstep.lockstep);
+        assert_eq!(lockstep.receive_window_ns, 200_000_000);
+        let differenced =
+            parse(&shipped.replacen("velocity_tpdo = true", "velocity_tpdo = false", 1)).unwrap();
+        let error = crate::can_backend::CanSettings::from_config(&differenced)
+            .unwrap()
+            .lockstep(200_000_000)
+            .unwrap_err();
+        assert_eq!(
+            error,
+            (
+                "backend.velocity_tpdo".to_string(),
+                "false is invalid with --lockstep, expected true (the velocity differenced from \
+                 positions needs SYNCs paced by the clock)"
+                    .to_string()
+            )
+        );
+    }
+
+    #[test]
     fn can_identity_pin_reaches_the_master_and_bad_keys_are_named() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/paper-scara-can.toml");
         let shipped = std::fs::read_to_string(&path).unwrap();

@@ -9,7 +9,7 @@
 //! | NaN/Inf sensing | q, qd, measured torque of the used joints | `FAULT_NON_FINITE` | torque off |
 //! | sensor sequence | misses in a row ≥ `loop.sensor_timeout_cycles` | `FAULT_SENSOR_STALE` | torque off |
 //! | sensor age | real time: cycle − frame timestamp > `safety.sensor_max_age_us` | `FAULT_SENSOR_STALE` | torque off |
-//! | frozen encoder | q and qd repeat bit for bit with \|qd\| ≥ min for N frames | `FAULT_ENCODER_FROZEN` | torque off |
+//! | frozen encoder | q and qd repeat bit for bit with \|qd\| ≥ min for N frames, and the reported \|qd\| adds up to 2 position steps over them (a quantised encoder repeats while it moves less) | `FAULT_ENCODER_FROZEN` | torque off |
 //! | plant / drive fault | `PLANT_FAULT` or `JOINT_STATUS_FAULT` bits | `FAULT_PLANT` | torque off |
 //! | backend | [`BackendFault`] raised by the backend (CAN EMCY, heartbeat, bus-off) | `FAULT_BACKEND` | torque off |
 //! | soft position limit | q outside `position_limit_rad` ± tolerance | `FAULT_LIMIT_EXCEEDED` | controlled stop |
@@ -380,6 +380,11 @@ pub struct SafetyLimits {
     pub encoder_frozen_cycles: u32,
     /// Least |qd| for which a repeated frame counts as frozen, rad/s.
     pub encoder_frozen_min_velocity_rad_s: f64,
+    /// Position step of each joint's encoder, rad (0: continuous). A frozen run trips only
+    /// once the reported velocity adds up to [`FROZEN_TRAVEL_STEPS`] of these on a joint.
+    pub position_resolution_rad: [f64; MAX_JOINTS],
+    /// The loop period, s (the time each repeated frame stands for).
+    pub period_s: f64,
     /// Lowest allowed position, rad (tolerance included).
     pub q_min_rad: [f64; MAX_JOINTS],
     /// Highest allowed position, rad (tolerance included).
@@ -411,6 +416,11 @@ pub struct SafetyLimits {
 /// Largest deadline window.
 pub const MAX_DEADLINE_WINDOW: u32 = 1024;
 
+/// Position steps a joint must have travelled, by its reported velocity, over repeated frames
+/// before they count as a frozen encoder: below one step a quantised encoder repeats
+/// legitimately, and two leave room for the velocity's own quantisation.
+pub const FROZEN_TRAVEL_STEPS: f64 = 2.0;
+
 impl SafetyLimits {
     /// Only the sensor-loss monitor (and the always-on header/NaN checks): what the daemon did
     /// before the configurable monitors.
@@ -421,6 +431,8 @@ impl SafetyLimits {
             sensor_max_age_ns: 0,
             encoder_frozen_cycles: 0,
             encoder_frozen_min_velocity_rad_s: f64::INFINITY,
+            position_resolution_rad: [0.0; MAX_JOINTS],
+            period_s: 0.0,
             q_min_rad: [f64::NEG_INFINITY; MAX_JOINTS],
             q_max_rad: [f64::INFINITY; MAX_JOINTS],
             qd_max_rad_s: [f64::INFINITY; MAX_JOINTS],
@@ -446,6 +458,17 @@ impl SafetyLimits {
         limits.sensor_max_age_ns = u64::from(safety.sensor_max_age_us) * 1_000;
         limits.encoder_frozen_cycles = safety.encoder_frozen_cycles;
         limits.encoder_frozen_min_velocity_rad_s = safety.encoder_frozen_min_velocity_rad_s;
+        limits.period_s = config.period().as_secs_f64();
+        if config.backend.kind == crate::config::BackendKind::Can {
+            // Counts per joint revolution = motor counts × gear.
+            for (joint_idx, axis) in config.backend.axes.iter().enumerate().take(n) {
+                let counts_per_joint_rev = f64::from(axis.counts_per_rev) * axis.gear_ratio;
+                if counts_per_joint_rev > 0.0 {
+                    limits.position_resolution_rad[joint_idx] =
+                        core::f64::consts::TAU / counts_per_joint_rev;
+                }
+            }
+        }
         for (joint_idx, joint) in config.joints.iter().enumerate().take(n) {
             limits.q_min_rad[joint_idx] =
                 joint.position_limit_rad[0] - safety.position_tolerance_rad;
@@ -579,6 +602,7 @@ pub struct Monitors {
     previous_q_bits: [u64; MAX_JOINTS],
     previous_qd_bits: [u64; MAX_JOINTS],
     frozen_frames: u32,
+    frozen_travel_rad: [f64; MAX_JOINTS],
     saturated_cycles: [u32; MAX_JOINTS],
     deadline_bits: [u64; (MAX_DEADLINE_WINDOW / 64) as usize],
     deadline_pos: u32,
@@ -594,6 +618,7 @@ impl Monitors {
             previous_q_bits: [0; MAX_JOINTS],
             previous_qd_bits: [0; MAX_JOINTS],
             frozen_frames: 0,
+            frozen_travel_rad: [0.0; MAX_JOINTS],
             saturated_cycles: [0; MAX_JOINTS],
             deadline_bits: [0; (MAX_DEADLINE_WINDOW / 64) as usize],
             deadline_pos: 0,
@@ -677,7 +702,9 @@ impl Monitors {
             });
         }
         // Frozen encoder: every position and velocity bit-identical to the previous fresh
-        // frame while a velocity is reported (a moving joint cannot repeat its position).
+        // frame while a velocity is reported, until the velocity says some joint has moved
+        // two encoder steps (a moving joint cannot repeat its position; a quantised one
+        // repeats while it moves less than a step).
         let mut repeated = self.have_previous;
         let mut qd_max = 0.0_f64;
         for joint_idx in 0..n {
@@ -689,12 +716,23 @@ impl Monitors {
             self.previous_qd_bits[joint_idx] = qd.to_bits();
         }
         self.have_previous = true;
+        let mut travelled_steps = false;
         if repeated && qd_max >= limits.encoder_frozen_min_velocity_rad_s {
             self.frozen_frames = self.frozen_frames.saturating_add(1);
+            for joint_idx in 0..n {
+                self.frozen_travel_rad[joint_idx] +=
+                    frame.qd_rad_s[joint_idx].abs() * limits.period_s;
+                travelled_steps |= self.frozen_travel_rad[joint_idx]
+                    >= FROZEN_TRAVEL_STEPS * limits.position_resolution_rad[joint_idx];
+            }
         } else {
             self.frozen_frames = 0;
+            self.frozen_travel_rad = [0.0; MAX_JOINTS];
         }
-        if limits.encoder_frozen_cycles > 0 && self.frozen_frames >= limits.encoder_frozen_cycles {
+        if limits.encoder_frozen_cycles > 0
+            && self.frozen_frames >= limits.encoder_frozen_cycles
+            && travelled_steps
+        {
             return Some(Fault::EncoderFrozen {
                 frames: self.frozen_frames,
                 qd_rad_s: qd_max,
@@ -981,6 +1019,58 @@ mod tests {
         for _ in 0..10 {
             assert_eq!(monitors.check_sensing(&input(&rest)), None);
         }
+    }
+
+    #[test]
+    fn a_quantised_encoder_repeats_while_it_moves_less_than_two_steps() {
+        // 4096 counts × gear 10 per revolution at 1 kHz (the shipped CAN config).
+        let step_rad = core::f64::consts::TAU / 40_960.0;
+        let mut limits = limits();
+        limits.position_resolution_rad[..2].fill(step_rad);
+        limits.period_s = 0.001;
+        // The VM circle's slow start: 0.0156 rad/s is a tenth of a step per frame, so the
+        // position legitimately repeats for ~10 frames.
+        let slow = frame(0.2, 0.0156);
+        let frames_for_two_steps = (2.0 * step_rad / (0.0156 * 0.001)).ceil() as usize;
+        assert_eq!(frames_for_two_steps, 20);
+        let mut monitors = Monitors::new(limits);
+        for repeat in 0..frames_for_two_steps {
+            assert_eq!(
+                monitors.check_sensing(&input(&slow)),
+                None,
+                "repeat {repeat}"
+            );
+        }
+        // Two steps of reported travel without a change: frozen.
+        let fault = monitors.check_sensing(&input(&slow)).unwrap();
+        assert_eq!(fault.code(), FAULT_ENCODER_FROZEN);
+        // A new position restarts the count.
+        let mut monitors = Monitors::new(limits);
+        for _ in 0..15 {
+            assert_eq!(monitors.check_sensing(&input(&slow)), None);
+        }
+        assert_eq!(
+            monitors.check_sensing(&input(&frame(0.2 + step_rad, 0.0156))),
+            None
+        );
+        for _ in 0..15 {
+            assert_eq!(
+                monitors.check_sensing(&input(&frame(0.2 + step_rad, 0.0156))),
+                None
+            );
+        }
+        // Fast motion (a step per frame and more) trips after the configured frames, as with
+        // a continuous encoder.
+        let mut monitors = Monitors::new(limits);
+        let fast = frame(0.2, 0.5);
+        assert_eq!(monitors.check_sensing(&input(&fast)), None);
+        assert_eq!(monitors.check_sensing(&input(&fast)), None);
+        assert_eq!(
+            monitors
+                .check_sensing(&input(&fast))
+                .map(|fault| fault.code()),
+            Some(FAULT_ENCODER_FROZEN)
+        );
     }
 
     #[test]

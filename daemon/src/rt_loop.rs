@@ -4,8 +4,8 @@
 //! command → one telemetry record and any events into preallocated rings.
 //!
 //! Inside [`RtLoop::run_cycle`] there is no allocation, no logging, no lock and no system call
-//! but `clock_gettime` and `clock_nanosleep` (lockstep adds `sched_yield` while it waits for
-//! the plant). The counting-allocator test in `daemon/tests/` checks it over 10 000 cycles.
+//! but `clock_gettime` and `clock_nanosleep` (lockstep adds `sched_yield` while it spins for
+//! the plant's answer, and sleeps after [`LOCKSTEP_SPIN_NS`]). The counting-allocator test in `daemon/tests/` checks it over 10 000 cycles.
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -35,6 +35,10 @@ pub const RESET_WAIT_CYCLES: u32 = 100;
 
 /// Real time: step between sensor polls while the frame has not arrived, ns.
 const SENSOR_POLL_STEP_NS: u64 = 20_000;
+/// Lockstep: how long the loop spins (yielding) for the plant's answer before it sleeps
+/// [`SENSOR_POLL_STEP_NS`] between polls, ns. A plant at a lower priority on the same core
+/// (emulated CAN drives under TCG) gets no CPU from a SCHED_FIFO thread that only yields.
+const LOCKSTEP_SPIN_NS: u64 = 200_000;
 
 /// Fixed settings of the loop.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -436,7 +440,9 @@ impl RtLoop {
                 return false;
             }
             n_spins = n_spins.wrapping_add(1);
-            if lockstep {
+            if lockstep && now_ns >= cycle_start_ns + LOCKSTEP_SPIN_NS {
+                sys::sleep_until_ns(now_ns + SENSOR_POLL_STEP_NS);
+            } else if lockstep {
                 if n_spins.is_multiple_of(32) {
                     std::thread::yield_now();
                 } else {
@@ -1173,7 +1179,9 @@ impl RtLoop {
                     pushed = Err(rtrb::PushError::Full(record));
                     break;
                 }
-                std::thread::yield_now();
+                // A sleep, not a yield: the gateway runs at a lower priority, perhaps on
+                // this core.
+                sys::sleep_until_ns(sys::monotonic_ns() + SENSOR_POLL_STEP_NS);
                 pushed = self.ends.telemetry.push(record);
             }
         }

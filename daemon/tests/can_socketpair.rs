@@ -53,6 +53,7 @@ fn settings(period_ns: u64, velocity_tpdo: bool, miss_limit: u32) -> CanSettings
         master,
         receive_window_ns: period_ns / 2,
         rate_hz: (1_000_000_000 / period_ns) as u32,
+        lockstep: false,
     }
 }
 

@@ -23,6 +23,7 @@ use tdcim_plant_sim::offline;
 use tdcim_plant_sim::scenario::Scenario;
 use tdcimd::can_backend::{CanBackend, CanSettings, monitor_channel};
 use tdcimd::config::DaemonConfig;
+use tdcimd::monitors::SafetyLimits;
 use tdcimd::ring::{self, Handover, Reference, ReferenceSlot, SharedStatus};
 use tdcimd::rt_loop::{LoopSettings, RtLoop};
 use tdcimd::scenario::ScenarioTrajectory;
@@ -56,6 +57,8 @@ struct Chain {
     file: &'static str,
     /// Replacements applied to the scenario's text (`from`, `to`), each found exactly once.
     edits: Vec<(&'static str, String)>,
+    /// The daemon's safety monitors as the shipped config arms them (as `tdcimd` runs).
+    monitors: bool,
 }
 
 impl Chain {
@@ -63,6 +66,7 @@ impl Chain {
         Chain {
             file: SCENARIO,
             edits: Vec::new(),
+            monitors: true,
         }
     }
 
@@ -71,7 +75,15 @@ impl Chain {
         Chain {
             file: "scenarios/rigid-circle-can.toml",
             edits: Vec::new(),
+            monitors: true,
         }
+    }
+
+    /// The loop without the configured safety monitors (only the sensor-loss ones): for the
+    /// experiments that let a diverging loop run to compare it with the offline chain.
+    fn without_monitors(mut self) -> Chain {
+        self.monitors = false;
+        self
     }
 
     fn with(mut self, from: &'static str, to: impl Into<String>) -> Chain {
@@ -113,15 +125,14 @@ fn circle_over_can(kind: ControllerKind, chain: &Chain) -> CircleRun {
         axis.counts_per_rev = drive.counts_per_motor_rev;
         axis.rated_torque_mnm = drive.rated_torque_mnm;
     }
-    let mut settings = CanSettings::from_config(&daemon_config).unwrap();
-    // Lockstep: the loop waits for the answer, so the receive window only bounds a stall (a
-    // loaded machine can take long to schedule the drive thread).
-    settings.receive_window_ns = 2_000_000_000;
+    // Lockstep as `tdcimd --lockstep` runs it: every SYNC, bring-up included, waits for its
+    // TPDOs, so the timeout only bounds a stall (a loaded machine can take long to schedule
+    // the drive thread).
+    let mut settings = CanSettings::from_config(&daemon_config)
+        .unwrap()
+        .lockstep(2_000_000_000)
+        .unwrap();
     settings.master.heartbeat_timeout_ns = 0;
-    // Bring-up counts missed TPDOs per SYNC on the wall clock: a loaded machine may not
-    // schedule the drive thread for many periods, which says nothing about the chain.
-    settings.master.max_missed_tpdo_cycles = 100_000;
-    settings.master.first_tpdo_window_ns = 60_000_000_000;
     settings.master.nmt_start_grace_ns = 10_000_000_000;
     // Bring-up is paced by the wall clock: generous SDO and enable bounds so that a loaded
     // machine fails nothing.
@@ -221,6 +232,11 @@ fn circle_over_can(kind: ControllerKind, chain: &Chain) -> CircleRun {
         true,
     )
     .unwrap();
+    // The daemon's monitors as the shipped config arms them (`tdcimd` does the same): the
+    // circle must pass them, quantised encoder included.
+    if chain.monitors {
+        rt_loop.set_safety(SafetyLimits::from_config(&daemon_config));
+    }
     let mut can_max_error_rad = [0.0f64; 2];
     let mut n_running = 0u64;
     let mut cycles_run = 0;
@@ -328,7 +344,11 @@ fn tdcim_unaware_of_the_actuation_delay_diverges_on_rigid_joints_over_can_as_off
     // with the torque of one cycle too late; nothing but the controller damps pure inertias.
     let unaware = circle_over_can(
         ControllerKind::Tdcim,
-        &Chain::rigid().with(CONTROLLER_DELAY_1, "actuation_delay_cycles = 0"),
+        &Chain::rigid()
+            .with(CONTROLLER_DELAY_1, "actuation_delay_cycles = 0")
+            // The following-error monitor stops it at 5.7° (a fault); the experiment lets it
+            // run to compare it with the offline chain.
+            .without_monitors(),
     );
     assert!(
         unaware.can_max_error_rad[1] > 0.1,

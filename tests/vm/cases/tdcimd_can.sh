@@ -8,12 +8,15 @@
 can_rate_hz=${TDCIM_VM_CAN_RATE_HZ:-25}
 can_period_us=$((1000000 / can_rate_hz))
 can_miss_limit=3
-# The controller the daemon runs, and the actuation delay it pairs. At 25 Hz the daemon's
-# closed-loop check (docs/safety.md) refuses TDCIM whatever the delay, and TDC paired with one
-# period (on a pure inertia in the range the loop does not settle: the 25 Hz following-error
-# fault of an earlier session); TDC unpaired settles. Shipped: TDCIM, 1, at 1 kHz.
+# The controller the daemon runs, and the actuation delay it pairs, for the real-time cases.
+# At 25 Hz the daemon's closed-loop check (docs/safety.md) refuses TDCIM whatever the delay,
+# and TDC paired with one period (on a pure inertia in the range the loop does not settle);
+# TDC unpaired settles. The circle runs the shipped TDCIM at 1 kHz in lockstep instead
+# (can_use_lockstep below).
 can_controller=tdc
 can_delay=0
+# 1: `tdcimd --lockstep`, the SYNC is the drives' simulated clock (docs/can.md "Lockstep").
+can_lockstep=0
 tdcimd_bin=$(dirname "$plant_sim")/tdcimd
 can_dir=$work/can
 
@@ -38,6 +41,11 @@ can_config() {
     if [[ $can_controller == tdc ]]; then
         # Table II's TDC Mbar.
         sed -i -e 's/^mbar = 0.03$/mbar = 0.1/' -e 's/^mbar = 0.0058$/mbar = 0.025/' "$can_dir/tdcimd.toml"
+    fi
+    if ((can_lockstep)); then
+        # Lockstep: a SYNC waits this long for its TPDOs (TCG stalls the drives for up to a
+        # few hundred ms on a loaded host) before it counts a miss.
+        sed -i -e 's/^sensor_timeout_cycles = .*/&\nlockstep_timeout_ms = 2000/' "$can_dir/tdcimd.toml"
     fi
     printf '\n[safety]\nsensor_max_age_us = %d\n' $((can_period_us * can_miss_limit)) >>"$can_dir/tdcimd.toml"
     # The VM's root is the host's, read-only: the flight recorder writes next to the logs.
@@ -194,20 +202,43 @@ case_extra_tdcimd_power_on() {
 
 n_lines_can() { wc -l <"$can_log"; }
 
-# The circle runs TDC at the suite's 25 Hz, unpaired (see can_controller above). TDCIM, the
-# shipped CAN controller, needs a short period (the daemon's closed-loop check accepts it from
-# 250 Hz unpaired, at 1 kHz paired), and under TCG the drives do not answer a 4 ms SYNC in
-# time (bring-up fails with "TPDO missing" even on an idle host): TDCIM over CAN is
-# tests/tests/can_chain.rs (socketpair, lockstep, 1 kHz).
-case_extra_tdcimd_circle() {
-    circle_case
+# can_use_lockstep: the shipped TDCIM (paired with the RPDOs' one period) at the shipped
+# 1 kHz, in lockstep: under TCG the drives do not answer a 1 ms SYNC in time (bring-up fails
+# with "TPDO missing" even on an idle host), so the SYNC waits for their answers and they
+# integrate one period per SYNC. Every frame still crosses vcan, in the order a real bus
+# carries it.
+can_use_lockstep() {
+    can_rate_hz=1000
+    can_period_us=1000
+    can_controller=tdcim
+    can_delay=1
+    can_lockstep=1
 }
 
+# The circle: TDCIM at 1 kHz in lockstep, within 1.5x of the offline chain (the socketpair
+# test shows the two bit-identical).
+case_extra_tdcimd_circle() {
+    (
+        can_use_lockstep
+        circle_case 1.5 --lockstep
+    )
+}
+
+# The comparison: TDC at the suite's real-time 25 Hz, within 2.5x of offline (emulation
+# delays TPDOs).
+case_extra_tdcimd_circle_tdc_realtime() {
+    circle_case 2.5
+}
+
+# circle_case BOUND [TDCIMD ARGS...]: the scenario's circle, checked frame by frame against
+# the telemetry, and its max error at most BOUND times the offline chain's.
 circle_case() {
+    local bound=$1
+    shift
     can_start --trajectory "$can_dir/circle-vm.toml" --controller "$can_controller" \
-        --telemetry-csv "$can_dir/telemetry.csv" || { can_stop; return 1; }
+        --telemetry-csv "$can_dir/telemetry.csv" "$@" || { can_stop; return 1; }
     local ok=0
-    can_wait_log "TrajectoryDone|trajectory done" 60 || ok=1
+    can_wait_log "TrajectoryDone|trajectory done" 180 || ok=1
     can_stop
     grep -qE "CAN fault|-> Fault" "$daemon_log" && { echo "    fault:"; grep -E "CAN fault|-> Fault" "$daemon_log" | head -3; ok=1; }
     # Per cycle (between SYNCs) while running: TPDO1 (statusword 0x0237 + position) and TPDO2
@@ -228,9 +259,9 @@ circle_case() {
     measured_deg=$(awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) if ($i ~ /^e_rad_/) c[++n] = i; next }
         { for (k = 1; k <= n; k++) { v = $(c[k]); if (v < 0) v = -v; if (v > m) m = v } }
         END { printf "%.4f", m * 180 / 3.141592653589793 }' "$can_dir/telemetry.csv")
-    echo "    max |e| over CAN $measured_deg deg, offline at $can_rate_hz Hz $offline_deg deg"
-    awk -v a="$measured_deg" -v b="$offline_deg" 'BEGIN { exit !(b > 0 && a <= 2.5 * b) }' || {
-        echo "    more than 2.5x the offline error"
+    echo "    $can_controller: max |e| over CAN $measured_deg deg, offline at $can_rate_hz Hz $offline_deg deg"
+    awk -v a="$measured_deg" -v b="$offline_deg" -v k="$bound" 'BEGIN { exit !(b > 0 && a <= k * b) }' || {
+        echo "    more than ${bound}x the offline error"
         ok=1
     }
     return $ok
