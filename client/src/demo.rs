@@ -344,6 +344,13 @@ pub fn run(args: &DemoArgs, instance: &str, json: bool, timeout: Duration) -> an
         plant.arg("--lockstep");
         daemon_command.arg("--lockstep");
     }
+    // The plant keeps the priority chrt gave it (serve would take 79 by itself), or says
+    // nothing more than the line below when it may not.
+    if plant_rt {
+        plant.args(["--priority", "70"]);
+    } else {
+        plant.arg("--no-rt");
+    }
     if !json {
         tdcim_client::outln!(
             "demo: starting {} and {} (instance {instance}{})",

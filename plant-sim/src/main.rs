@@ -107,7 +107,64 @@ enum Command {
         /// CANopen node ids of the emulated drives, one per joint (with --can).
         #[arg(long, default_value = "1,2")]
         nodes: String,
+        /// SCHED_FIFO priority of the plant, 1..=99 [default: 79, one below tdcimd's default
+        /// `rt.priority` 80, in real time over iceoryx2; lockstep and --can run at normal
+        /// priority unless this is given].
+        #[arg(long, value_parser = clap::value_parser!(u8).range(1..=99), conflicts_with = "no_rt")]
+        priority: Option<u8>,
+        /// Normal scheduling, whatever the mode.
+        #[arg(long)]
+        no_rt: bool,
     },
+}
+
+/// tdcimd's default `rt.priority`: a real-time plant runs one below it, so that the daemon's
+/// cycle preempts the plant and not the other way round.
+const DAEMON_DEFAULT_PRIORITY: u8 = 80;
+
+/// The plant's scheduling for `serve`: `explicit` if given; else SCHED_FIFO one below the
+/// daemon's default in real time over iceoryx2 (what the demo does); lockstep waits on the
+/// daemon anyway, and emulated CAN drives under a slow VM hung it at SCHED_FIFO.
+fn serve_priority(explicit: Option<u8>, no_rt: bool, lockstep: bool, can: bool) -> Option<u8> {
+    match (no_rt, explicit) {
+        (true, _) => None,
+        (false, Some(priority)) => Some(priority),
+        (false, None) if !lockstep && !can => Some(DAEMON_DEFAULT_PRIORITY - 1),
+        (false, None) => None,
+    }
+}
+
+/// Takes SCHED_FIFO `priority` for this thread (and the threads it starts) and says so; when
+/// that is not permitted, says once that the plant runs at normal priority, and why it matters.
+fn take_priority(priority: u8) {
+    use thread_priority::{
+        RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+    };
+    let result = ThreadPriorityValue::try_from(priority)
+        .map_err(|error| error.to_string())
+        .and_then(|value| {
+            thread_priority::set_thread_priority_and_policy(
+                thread_priority::thread_native_id(),
+                ThreadPriority::Crossplatform(value),
+                ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+            )
+            .map_err(|error| match error {
+                thread_priority::Error::OS(errno) => {
+                    std::io::Error::from_raw_os_error(errno).to_string()
+                }
+                other => format!("{other:?}"),
+            })
+        });
+    match result {
+        Ok(()) => eprintln!(
+            "tdcim-plant-sim serve: SCHED_FIFO {priority} (tdcimd's default is {DAEMON_DEFAULT_PRIORITY}; --no-rt for normal scheduling)"
+        ),
+        Err(reason) => eprintln!(
+            "tdcim-plant-sim serve: warning: SCHED_FIFO {priority} not permitted ({reason}): the \
+             plant runs at normal priority and may miss its deadlines on a loaded machine; run \
+             it as root, with CAP_SYS_NICE or an rtprio limit (ulimit -r), or pass --no-rt"
+        ),
+    }
 }
 
 fn parse_kind(text: &str) -> Result<ControllerKind, String> {
@@ -146,8 +203,16 @@ fn main() {
             watchdog_ms,
             can: Some(iface),
             nodes,
+            priority,
+            no_rt,
+            lockstep,
             ..
-        } => tdcim_plant_sim::can_drives::serve_cli(&scenario, &iface, &nodes, watchdog_ms),
+        } => {
+            if let Some(priority) = serve_priority(priority, no_rt, lockstep, true) {
+                take_priority(priority);
+            }
+            tdcim_plant_sim::can_drives::serve_cli(&scenario, &iface, &nodes, watchdog_ms)
+        }
         Command::Serve {
             scenario,
             lockstep,
@@ -157,16 +222,23 @@ fn main() {
             rtt_json,
             inject,
             can: None,
+            priority,
+            no_rt,
             ..
-        } => serve::run(&serve::ServeOptions {
-            scenario: &scenario,
-            lockstep,
-            instance: &instance,
-            watchdog_ms,
-            sample_lead_us,
-            rtt_json: rtt_json.as_deref(),
-            inject,
-        }),
+        } => {
+            if let Some(priority) = serve_priority(priority, no_rt, lockstep, false) {
+                take_priority(priority);
+            }
+            serve::run(&serve::ServeOptions {
+                scenario: &scenario,
+                lockstep,
+                instance: &instance,
+                watchdog_ms,
+                sample_lead_us,
+                rtt_json: rtt_json.as_deref(),
+                inject,
+            })
+        }
     };
     if let Err(error) = result {
         eprintln!("tdcim-plant-sim: error: {error:#}");
