@@ -3,6 +3,8 @@
 //! priority; and the one warning when the user may not. Checked on the process's own
 //! `/proc/<pid>/stat` after the line (an event the test waits for, not a sleep).
 
+#![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
+
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, ChildStderr, Command, Stdio};
