@@ -1,4 +1,5 @@
-//! `plot`: the paper's figures from run CSVs (ours or `tdcim-plant-sim offline --out`):
+//! `plot`: the paper's figures from recordings (`record`'s MCAP or CSV) and run CSVs
+//! (`tdcim-plant-sim offline --out`):
 //! tracking error per joint vs time, torque vs time, and for a 2-joint SCARA the XY path
 //! (forward kinematics) and the Cartesian tracking error. Several runs overlay for comparison.
 
@@ -12,6 +13,10 @@ use plotters::prelude::*;
 use tdcim_control::trajectory::PlanarArm2;
 
 use crate::exit::fail_rejected;
+use crate::telemetry::{MCAP_JOINT_NAMES_KEY, MCAP_TOPIC};
+
+/// The first bytes of every MCAP file.
+const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
 /// One run read from a CSV file.
 #[derive(Clone, Debug, PartialEq)]
@@ -33,13 +38,91 @@ pub struct Run {
 }
 
 impl Run {
-    /// Reads a run CSV (header `t_s,...`, per joint `q_rad_<j>`, `q_des_rad_<j>`, `e_rad_<j>`,
-    /// `tau_nm_<j>`).
+    /// Reads a run: an MCAP file that `record --out x.mcap` wrote (recognised by its magic
+    /// bytes), or a run CSV (header `t_s,...`, per joint `q_rad_<j>`, `q_des_rad_<j>`,
+    /// `e_rad_<j>`, `tau_nm_<j>`).
     pub fn read(path: &Path, label: &str) -> anyhow::Result<Run> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read {}", path.display()))?;
-        Run::parse(&text, label)
-            .map_err(|error| fail_rejected(format!("{}: {error}", path.display())))
+        let bytes =
+            std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+        let parsed = if bytes.starts_with(MCAP_MAGIC) {
+            Run::parse_mcap(&bytes, label)
+        } else {
+            match std::str::from_utf8(&bytes) {
+                Ok(text) => Run::parse(text, label),
+                Err(error) => Err(format!(
+                    "neither an MCAP file nor a run CSV (byte {} is not UTF-8 text)",
+                    error.valid_up_to() + 1
+                )),
+            }
+        };
+        parsed.map_err(|error| fail_rejected(format!("{}: {error}", path.display())))
+    }
+
+    /// Parses an MCAP recording: the `/tdcim/telemetry` messages (JSON), joints in the order
+    /// of the channel's `joint_names` metadata.
+    pub fn parse_mcap(bytes: &[u8], label: &str) -> Result<Run, String> {
+        let messages = mcap::MessageStream::new(bytes).map_err(|error| format!("MCAP: {error}"))?;
+        let mut run: Option<Run> = None;
+        for (message_idx, message) in messages.enumerate() {
+            let message = message.map_err(|error| format!("MCAP: {error}"))?;
+            if message.channel.topic != MCAP_TOPIC {
+                continue;
+            }
+            let run = match &mut run {
+                Some(run) => run,
+                None => {
+                    let names = message.channel.metadata.get(MCAP_JOINT_NAMES_KEY).ok_or(
+                        format!(
+                            "channel {MCAP_TOPIC} has no `{MCAP_JOINT_NAMES_KEY}` metadata (the \
+                             joint order): recorded by an older tdcim-client?"
+                        ),
+                    )?;
+                    let joints: Vec<String> = serde_json::from_str(names).map_err(|error| {
+                        format!("channel metadata `{MCAP_JOINT_NAMES_KEY}`: {error}")
+                    })?;
+                    if joints.is_empty() {
+                        return Err(format!(
+                            "channel metadata `{MCAP_JOINT_NAMES_KEY}` is empty"
+                        ));
+                    }
+                    run.insert(Run::empty(label, joints))
+                }
+            };
+            let value: serde_json::Value = serde_json::from_slice(&message.data)
+                .map_err(|error| format!("message {}: {error}", message_idx + 1))?;
+            let number = |value: &serde_json::Value, what: &str| -> Result<f64, String> {
+                value.as_f64().ok_or(format!(
+                    "message {}: `{what}` is not a number",
+                    message_idx + 1
+                ))
+            };
+            run.t_s.push(number(&value["t_s"], "t_s")?);
+            for (joint_idx, name) in run.joints.iter().enumerate() {
+                let joint = &value["joints"][name.as_str()];
+                run.q_rad[joint_idx].push(number(&joint["q_rad"], &format!("{name}.q_rad"))?);
+                run.q_des_rad[joint_idx]
+                    .push(number(&joint["q_des_rad"], &format!("{name}.q_des_rad"))?);
+                run.e_rad[joint_idx].push(number(&joint["e_rad"], &format!("{name}.e_rad"))?);
+                run.tau_nm[joint_idx].push(number(&joint["tau_nm"], &format!("{name}.tau_nm"))?);
+            }
+        }
+        match run {
+            Some(run) => Ok(run),
+            None => Err(format!("no {MCAP_TOPIC} messages")),
+        }
+    }
+
+    fn empty(label: &str, joints: Vec<String>) -> Run {
+        let n_joints = joints.len();
+        Run {
+            label: label.to_string(),
+            joints,
+            t_s: Vec::new(),
+            q_rad: vec![Vec::new(); n_joints],
+            q_des_rad: vec![Vec::new(); n_joints],
+            e_rad: vec![Vec::new(); n_joints],
+            tau_nm: vec![Vec::new(); n_joints],
+        }
     }
 
     /// Parses CSV text.
@@ -451,6 +534,79 @@ fn draw_cartesian_error(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::telemetry::{CsvSink, FrameSink, GapCounter, McapSink};
+    use tdcim_shm_types::TelemetryFrame;
+
+    /// Frames as the daemon sends them: joint values that differ per joint and cycle.
+    fn frames(n_joints: usize) -> Vec<TelemetryFrame> {
+        (0..5u64)
+            .map(|cycle| {
+                let mut frame = TelemetryFrame::zeroed();
+                frame.header.n_joints = n_joints as u16;
+                frame.cycle = 100 + cycle;
+                frame.monotonic_ns = 7_000_000_000 + cycle * 1_000_000;
+                for joint in 0..n_joints {
+                    let x = cycle as f64 * 0.1 + joint as f64;
+                    frame.q_rad[joint] = x;
+                    frame.q_des_rad[joint] = x + 1e-3;
+                    frame.e_rad[joint] = 1e-3 * (joint as f64 + 1.0);
+                    frame.tau_nm[joint] = -x / 3.0;
+                }
+                frame
+            })
+            .collect()
+    }
+
+    fn record(sink: &mut dyn FrameSink, frames: &[TelemetryFrame]) {
+        for frame in frames {
+            sink.write(frame).expect("write");
+        }
+    }
+
+    #[test]
+    fn plot_reads_what_record_writes_in_mcap_as_in_csv_in_the_daemons_joint_order() {
+        // "shoulder" after "elbow" alphabetically: the order must come from the daemon.
+        let names = vec!["shoulder".to_string(), "elbow".to_string()];
+        let frames = frames(2);
+        let mut mcap_bytes = std::io::Cursor::new(Vec::new());
+        let mut mcap = Box::new(McapSink::new(&mut mcap_bytes, &names).expect("mcap"));
+        record(mcap.as_mut(), &frames);
+        mcap.finish(&GapCounter::default()).expect("finish");
+        let mut csv_bytes = Vec::new();
+        let mut csv = Box::new(CsvSink::new(&mut csv_bytes, &names).expect("csv"));
+        record(csv.as_mut(), &frames);
+        csv.finish(&GapCounter::default()).expect("finish");
+        let mcap_bytes = mcap_bytes.into_inner();
+        assert!(mcap_bytes.starts_with(MCAP_MAGIC));
+        let from_mcap = Run::parse_mcap(&mcap_bytes, "r").expect("mcap parses");
+        let from_csv =
+            Run::parse(std::str::from_utf8(&csv_bytes).expect("utf-8"), "r").expect("csv parses");
+        assert_eq!(from_mcap, from_csv);
+        assert_eq!(from_mcap.joints, names);
+        assert_eq!(from_mcap.t_s.len(), 5);
+        assert_eq!(from_mcap.q_rad[1][3], 1.3);
+        assert_eq!(from_mcap.e_rad, [[1e-3; 5], [2e-3; 5]]);
+        // Through the file path as `plot r.mcap` reads it.
+        let path = std::env::temp_dir().join(format!("tdcim-plot-{}.mcap", std::process::id()));
+        std::fs::write(&path, &mcap_bytes).expect("write");
+        let from_file = Run::read(&path, "r").expect("read");
+        std::fs::remove_file(&path).expect("remove");
+        assert_eq!(from_file, from_mcap);
+    }
+
+    #[test]
+    fn a_broken_or_foreign_file_is_refused_with_the_reason() {
+        let error = Run::parse_mcap(b"\x89MCAP0\r\n\x01\x02", "r").unwrap_err();
+        assert!(error.starts_with("MCAP: "), "{error}");
+        let path = std::env::temp_dir().join(format!("tdcim-plot-{}.bin", std::process::id()));
+        std::fs::write(&path, b"t_s\xff\xfe").expect("write");
+        let error = Run::read(&path, "r").unwrap_err().to_string();
+        std::fs::remove_file(&path).expect("remove");
+        assert!(
+            error.ends_with("neither an MCAP file nor a run CSV (byte 4 is not UTF-8 text)"),
+            "{error}"
+        );
+    }
 
     #[test]
     fn parses_the_offline_columns() {

@@ -22,6 +22,8 @@ use crate::exit::fail_unreachable;
 pub const MCAP_TOPIC: &str = "/tdcim/telemetry";
 /// MCAP schema name.
 pub const MCAP_SCHEMA_NAME: &str = "tdcim.Telemetry";
+/// MCAP channel metadata key: the joint names in the daemon's order, a JSON array.
+pub const MCAP_JOINT_NAMES_KEY: &str = "joint_names";
 
 /// Per-joint columns shared with `tdcim-plant-sim offline --out`, in order.
 pub const JOINT_COLUMNS: [&str; 7] = [
@@ -372,7 +374,12 @@ impl<W: Write + std::io::Seek> McapSink<W> {
             topic: MCAP_TOPIC.to_string(),
             schema: Some(Arc::new(schema)),
             message_encoding: "json".to_string(),
-            metadata: BTreeMap::new(),
+            // The joints in the daemon's order (the JSON objects sort their keys): `plot`
+            // reads them back in this order.
+            metadata: BTreeMap::from([(
+                MCAP_JOINT_NAMES_KEY.to_string(),
+                serde_json::to_string(joint_names)?,
+            )]),
         };
         let channel_id = writer
             .add_channel(&channel)
