@@ -596,11 +596,11 @@ mod tests {
 
     #[test]
     fn a_broken_or_foreign_file_is_refused_with_the_reason() {
-        let error = Run::parse_mcap(b"\x89MCAP0\r\n\x01\x02", "r").unwrap_err();
+        let error = Run::parse_mcap(b"\x89MCAP0\r\n\x01\x02", "r").expect_err("truncated");
         assert!(error.starts_with("MCAP: "), "{error}");
         let path = std::env::temp_dir().join(format!("tdcim-plot-{}.bin", std::process::id()));
         std::fs::write(&path, b"t_s\xff\xfe").expect("write");
-        let error = Run::read(&path, "r").unwrap_err().to_string();
+        let error = Run::read(&path, "r").expect_err("not UTF-8").to_string();
         std::fs::remove_file(&path).expect("remove");
         assert!(
             error.ends_with("neither an MCAP file nor a run CSV (byte 4 is not UTF-8 text)"),
