@@ -36,7 +36,7 @@ pub struct DemoArgs {
     #[arg(long)]
     lockstep: bool,
     /// Knots per second of the uploaded circle.
-    #[arg(long, default_value_t = 100.0, value_parser = tdcim_client::options::positive)]
+    #[arg(long, default_value_t = 100.0, value_parser = tdcim_client::options::positive, allow_negative_numbers = true)]
     rate: f64,
 }
 

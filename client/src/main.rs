@@ -119,61 +119,61 @@ struct GenArgs {
     #[arg(long)]
     out: Option<PathBuf>,
     /// Knots per second.
-    #[arg(long, default_value_t = 100.0, value_parser = options::positive)]
+    #[arg(long, default_value_t = 100.0, value_parser = options::positive, allow_negative_numbers = true)]
     rate: f64,
     /// Joint names, comma separated (default: shoulder,elbow for the circle, else j0,j1,...).
     #[arg(long, value_delimiter = ',')]
     joints: Option<Vec<String>>,
     /// Circle centre x,y (m).
-    #[arg(long, value_delimiter = ',', default_values_t = [0.35, 0.2],
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_values_t = [0.35, 0.2],
           value_parser = options::finite)]
     center: Vec<f64>,
     /// Circle radius (m).
-    #[arg(long, default_value_t = 0.01, value_parser = options::positive)]
+    #[arg(long, default_value_t = 0.01, value_parser = options::positive, allow_negative_numbers = true)]
     radius: f64,
     /// Circle lap time (s).
-    #[arg(long, default_value_t = 4.0, value_parser = options::positive)]
+    #[arg(long, default_value_t = 4.0, value_parser = options::positive, allow_negative_numbers = true)]
     period: f64,
     /// Link lengths l1,l2 (m).
-    #[arg(long, value_delimiter = ',', default_values_t = [0.35, 0.2],
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_values_t = [0.35, 0.2],
           value_parser = options::positive)]
     links: Vec<f64>,
     /// Circle start angle (rad).
-    #[arg(long, default_value_t = 0.0, value_parser = options::finite)]
+    #[arg(long, default_value_t = 0.0, value_parser = options::finite, allow_negative_numbers = true)]
     start_angle: f64,
     /// Elbow branch: left (positive elbow angle) or right.
     #[arg(long, default_value = "left")]
     elbow: String,
     /// Sine amplitude per joint (rad).
-    #[arg(long, value_delimiter = ',', value_parser = options::finite)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_parser = options::finite)]
     amplitude: Option<Vec<f64>>,
     /// Sine frequency per joint (Hz).
-    #[arg(long, value_delimiter = ',', value_parser = options::non_negative)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_parser = options::non_negative)]
     frequency: Option<Vec<f64>>,
     /// Sine centre per joint (rad).
-    #[arg(long, value_delimiter = ',', value_parser = options::finite)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_parser = options::finite)]
     offset: Option<Vec<f64>>,
     /// p2p start per joint (rad).
-    #[arg(long, value_delimiter = ',', value_parser = options::finite)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_parser = options::finite)]
     from: Option<Vec<f64>>,
     /// p2p end per joint (rad).
-    #[arg(long, value_delimiter = ',', value_parser = options::finite)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_parser = options::finite)]
     to: Option<Vec<f64>>,
     /// Hold positions per joint (rad).
-    #[arg(long, value_delimiter = ',', value_parser = options::finite)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_parser = options::finite)]
     q: Option<Vec<f64>>,
     /// Duration (s) of sine, p2p and hold.
-    #[arg(long, default_value_t = 2.0, value_parser = options::positive)]
+    #[arg(long, default_value_t = 2.0, value_parser = options::positive, allow_negative_numbers = true)]
     duration: f64,
 }
 
 #[derive(Args)]
 struct LimitArgs {
     /// Velocity limit per joint (rad/s; one value for all), on top of the daemon's.
-    #[arg(long, value_delimiter = ',', value_parser = options::positive)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_parser = options::positive)]
     max_velocity: Option<Vec<f64>>,
     /// Acceleration limit per joint (rad/s²), on top of the daemon's.
-    #[arg(long, value_delimiter = ',', value_parser = options::positive)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_parser = options::positive)]
     max_acceleration: Option<Vec<f64>>,
     /// Joint names the file's columns are mapped by, in the daemon's order (default: the
     /// daemon's own; given to upload or stream they must equal the daemon's).
@@ -219,19 +219,19 @@ struct UploadArgs {
 #[derive(Args)]
 struct SetParamsArgs {
     /// Constant inertia estimate per joint (kg m²).
-    #[arg(long, value_delimiter = ',', value_parser = options::positive)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_parser = options::positive)]
     mbar: Option<Vec<f64>>,
     /// Derivative gain per joint (1/s).
-    #[arg(long, value_delimiter = ',', value_parser = options::non_negative)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_parser = options::non_negative)]
     kd: Option<Vec<f64>>,
     /// Proportional gain per joint (1/s²).
-    #[arg(long, value_delimiter = ',', value_parser = options::non_negative)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_parser = options::non_negative)]
     kp: Option<Vec<f64>>,
     /// Torque limit per joint (Nm; inf for none).
-    #[arg(long, value_delimiter = ',', value_parser = options::positive_or_inf)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, value_parser = options::positive_or_inf)]
     torque_limit: Option<Vec<f64>>,
     /// Delay-estimate low-pass cut-off (Hz; 0 disables it).
-    #[arg(long, value_parser = options::non_negative)]
+    #[arg(long, value_parser = options::non_negative, allow_negative_numbers = true)]
     tde_cutoff: Option<f64>,
     /// Controller: tdc, tdcim or pd.
     #[arg(long)]
@@ -244,7 +244,7 @@ struct StreamArgs {
     source: String,
     /// Send rate (Hz): the file is resampled through its spline at this rate (default: the
     /// file's own points at their times).
-    #[arg(long, value_parser = options::positive)]
+    #[arg(long, value_parser = options::positive, allow_negative_numbers = true)]
     rate: Option<f64>,
     /// Joint names of the columns, in the daemon's order (default: the daemon's own; if
     /// given they must equal the daemon's).
@@ -258,7 +258,7 @@ struct WatchArgs {
     #[arg(long, value_delimiter = ',')]
     joints: Option<Vec<String>>,
     /// Stop after this long (default: until Ctrl-C).
-    #[arg(long, value_parser = options::duration)]
+    #[arg(long, value_parser = options::duration, allow_negative_numbers = true)]
     duration: Option<Duration>,
 }
 
@@ -268,7 +268,7 @@ struct RecordArgs {
     #[arg(long)]
     out: PathBuf,
     /// Daemon time to record (frame deadlines), e.g. 10s, 500ms; default until Ctrl-C.
-    #[arg(long, value_parser = options::duration)]
+    #[arg(long, value_parser = options::duration, allow_negative_numbers = true)]
     duration: Option<Duration>,
     /// Number of cycles to record (e.g. 10000 for 10 s at 1 kHz).
     #[arg(long)]
@@ -283,7 +283,7 @@ struct RecordArgs {
     #[arg(long, value_delimiter = ',')]
     joints: Option<Vec<String>>,
     /// Give up when no frame arrives for this long.
-    #[arg(long, default_value = "3s", value_parser = options::duration)]
+    #[arg(long, default_value = "3s", value_parser = options::duration, allow_negative_numbers = true)]
     silence_timeout: Duration,
 }
 
@@ -299,7 +299,7 @@ struct PlotArgs {
     #[arg(long, value_delimiter = ',')]
     labels: Option<Vec<String>>,
     /// Link lengths l1,l2 for the XY path (m).
-    #[arg(long, value_delimiter = ',', default_values_t = [0.35, 0.2],
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_values_t = [0.35, 0.2],
           value_parser = options::positive)]
     links: Vec<f64>,
     /// Figure title.
@@ -1148,6 +1148,69 @@ fn plot_command(args: &PlotArgs, json: bool) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every option that takes numbers (one, or a comma-separated list) takes negative ones:
+    /// its value parser then says what is wrong with the value, never clap's "unexpected
+    /// argument '-0'". Walks every subcommand, so a new option cannot forget it.
+    #[test]
+    fn every_numeric_option_takes_a_leading_minus() {
+        use clap::CommandFactory;
+        use std::any::TypeId;
+        fn walk(command: &clap::Command, path: &str, numeric: &mut Vec<String>) {
+            for arg in command.get_arguments() {
+                let type_id = arg.get_value_parser().type_id();
+                if type_id == TypeId::of::<f64>() || type_id == TypeId::of::<std::time::Duration>()
+                {
+                    numeric.push(format!("{path} --{}", arg.get_id()));
+                    let list = arg.get_value_delimiter().is_some();
+                    assert!(
+                        if list {
+                            arg.is_allow_hyphen_values_set()
+                        } else {
+                            arg.is_allow_negative_numbers_set() || arg.is_allow_hyphen_values_set()
+                        },
+                        "{path} --{}: a leading minus would be taken for an option",
+                        arg.get_id()
+                    );
+                }
+            }
+            for sub in command.get_subcommands() {
+                walk(sub, &format!("{path} {}", sub.get_name()), numeric);
+            }
+        }
+        let mut numeric = Vec::new();
+        walk(&Cli::command(), "tdcim-client", &mut numeric);
+        assert!(
+            numeric.len() >= 20,
+            "the walk found the numeric options: {numeric:?}"
+        );
+        let cli = Cli::try_parse_from([
+            "tdcim-client",
+            "gen",
+            "sine",
+            "--offset",
+            "-0.0016,0.002",
+            "--amplitude",
+            "-0.1,0.1",
+            "--start-angle",
+            "-1.5",
+        ])
+        .expect("negative numbers parse");
+        let Command::Gen(args) = cli.command else {
+            panic!("gen");
+        };
+        assert_eq!(args.offset, Some(vec![-0.0016, 0.002]));
+        assert_eq!(args.amplitude, Some(vec![-0.1, 0.1]));
+        assert_eq!(args.start_angle, -1.5);
+        let error = Cli::try_parse_from(["tdcim-client", "gen", "circle", "--radius", "-0.01"])
+            .err()
+            .expect("a negative radius is refused")
+            .to_string();
+        assert!(
+            error.contains("invalid value '-0.01' for '--radius <RADIUS>': -0.01 is invalid, expected a finite number > 0"),
+            "{error}"
+        );
+    }
 
     /// The resampled instants keep the rate and end on the end, never closer than the
     /// daemon's minimum step (0.3 s at 1 kHz used to end 0.30000000000000004 s after 0.3).
