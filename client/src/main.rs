@@ -254,7 +254,7 @@ struct StreamArgs {
 
 #[derive(Args)]
 struct WatchArgs {
-    /// Joint names for the display (default j0, j1, ...).
+    /// Joint names for the display (default: the daemon's, from its status answer).
     #[arg(long, value_delimiter = ',')]
     joints: Option<Vec<String>>,
     /// Stop after this long (default: until Ctrl-C).
@@ -402,9 +402,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Stream(args) => stream_command(&args, &mut connect()?, json),
         Command::Watch(args) => {
-            let names = args
-                .joints
-                .unwrap_or_else(|| default_joint_names(MAX_JOINTS));
+            // The daemon's names, as `record` takes them; --joints only overrides.
+            let names = match args.joints {
+                Some(names) => names,
+                None => DaemonInfo::ask(&mut connect()?)?.joints,
+            };
             live::watch(instance, &names, args.duration, json)
         }
         Command::Record(args) => {

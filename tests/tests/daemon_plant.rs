@@ -143,6 +143,9 @@ fn start_pair(dir: &TempDir, test: &str, lockstep: bool) -> Pair {
             .checked_sub(PLANT_BELOW_DAEMON)
             .filter(|priority| *priority >= 1)
             .expect("the daemon's RT priority leaves room for the plant below it");
+        // chrt's priority, kept by serve (which would take 79 by itself).
+        let priority_text = priority.to_string();
+        plant_args.extend(["--priority", priority_text.as_str()]);
         let (plant, fifo) =
             ChildGuard::spawn_fifo("plant", &plant_bin, &plant_args, dir.path(), priority);
         (plant, fifo.map(|()| priority))
@@ -226,6 +229,32 @@ fn lockstep_scara_circle_is_bit_identical_to_offline() {
         enough,
         "the daemon wrote too few rows:\n{}",
         pair.daemon.stderr()
+    );
+    // `watch` labels the joints with the daemon's names (from its status answer), not j0/j1.
+    let watch = std::process::Command::new(bin_dir().join("tdcim-client"))
+        .args([
+            "--instance",
+            &instance("lockstep"),
+            "watch",
+            "--duration",
+            "3s",
+            "--json",
+        ])
+        .output()
+        .expect("run watch");
+    let watch_out = String::from_utf8_lossy(&watch.stdout);
+    assert!(
+        watch.status.success(),
+        "{watch_out}{}",
+        String::from_utf8_lossy(&watch.stderr)
+    );
+    let named = watch_out
+        .lines()
+        .find(|line| line.contains("\"joints\":[{"));
+    let named = named.unwrap_or_else(|| panic!("no snapshot with joints:\n{watch_out}"));
+    assert!(
+        named.contains("\"name\":\"shoulder\"") && named.contains("\"name\":\"elbow\""),
+        "{named}"
     );
     stop(&mut pair.daemon);
     stop(&mut pair.plant);

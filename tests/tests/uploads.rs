@@ -228,6 +228,8 @@ fn start_pair_paused(
             dir.path(),
         )
     } else {
+        // chrt's priority, kept by serve (which would take 79 by itself).
+        plant_args.extend(["--priority", "70"]);
         ChildGuard::spawn_fifo(
             "plant",
             &bin.join("tdcim-plant-sim"),
