@@ -3,7 +3,6 @@
 //! tracking error per joint vs time, torque vs time, and for a 2-joint SCARA the XY path
 //! (forward kinematics) and the Cartesian tracking error. Several runs overlay for comparison.
 
-use std::collections::HashMap;
 use std::ops::Range;
 use std::path::Path;
 
@@ -11,6 +10,7 @@ use anyhow::{Context, bail};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use tdcim_control::trajectory::PlanarArm2;
+use tdcim_shm_types::telemetry_csv::CsvTable;
 
 use crate::exit::fail_rejected;
 use crate::telemetry::{MCAP_JOINT_NAMES_KEY, MCAP_TOPIC};
@@ -127,75 +127,67 @@ impl Run {
 
     /// Parses CSV text.
     pub fn parse(text: &str, label: &str) -> Result<Run, String> {
-        let mut lines = text.lines().enumerate();
-        let Some((_, header)) = lines.next() else {
+        let table = CsvTable::parse(text);
+        if table.header.is_empty() {
             return Err("empty file".into());
-        };
-        let columns: HashMap<&str, usize> = header
-            .split(',')
-            .enumerate()
-            .map(|(idx, name)| (name.trim(), idx))
-            .collect();
-        let t_column = *columns
-            .get("t_s")
+        }
+        let t_column = table
+            .column("t_s")
             .ok_or("no `t_s` column: is this a run CSV (record --out run.csv, or plant-sim offline --out)?")?;
-        let joints: Vec<String> = header
-            .split(',')
-            .filter_map(|name| name.trim().strip_prefix("e_rad_").map(str::to_string))
-            .collect();
+        let joints = table.joint_names();
         if joints.is_empty() {
             return Err("no `e_rad_<joint>` columns".into());
         }
         let column_of = |prefix: &str, joint: &str| -> Result<usize, String> {
-            columns
-                .get(format!("{prefix}_{joint}").as_str())
-                .copied()
+            table
+                .column(&format!("{prefix}_{joint}"))
                 .ok_or(format!("no `{prefix}_{joint}` column"))
         };
-        let mut picks = Vec::new();
+        let mut picks = vec![t_column];
         for joint in &joints {
-            picks.push([
-                column_of("q_rad", joint)?,
-                column_of("q_des_rad", joint)?,
-                column_of("e_rad", joint)?,
-                column_of("tau_nm", joint)?,
-            ]);
+            for prefix in ["q_rad", "q_des_rad", "e_rad", "tau_nm"] {
+                picks.push(column_of(prefix, joint)?);
+            }
         }
-        let n_joints = joints.len();
+        // The first bad cell in reading order (line, then column as picked) is the error.
+        let mut columns = Vec::with_capacity(picks.len());
+        let mut first_bad: Option<(usize, usize, String)> = None;
+        for (pick_idx, &column) in picks.iter().enumerate() {
+            match table.floats(column) {
+                Ok(values) => columns.push(values),
+                Err(error) => {
+                    if first_bad
+                        .as_ref()
+                        .is_none_or(|(line, _, _)| error.line < *line)
+                    {
+                        first_bad = Some((error.line, pick_idx, error.to_string()));
+                    }
+                    columns.push(Vec::new());
+                }
+            }
+        }
+        if let Some((_, _, message)) = first_bad {
+            return Err(message);
+        }
+        let mut columns = columns.into_iter();
+        let t_s = columns.next().unwrap_or_default();
+        if t_s.is_empty() {
+            return Err("no rows after the header".into());
+        }
         let mut run = Run {
             label: label.to_string(),
             joints,
-            t_s: Vec::new(),
-            q_rad: vec![Vec::new(); n_joints],
-            q_des_rad: vec![Vec::new(); n_joints],
-            e_rad: vec![Vec::new(); n_joints],
-            tau_nm: vec![Vec::new(); n_joints],
+            t_s,
+            q_rad: Vec::new(),
+            q_des_rad: Vec::new(),
+            e_rad: Vec::new(),
+            tau_nm: Vec::new(),
         };
-        for (line_idx, line) in lines {
-            if line.trim().is_empty() {
-                continue;
-            }
-            let fields: Vec<&str> = line.split(',').collect();
-            let value = |column: usize| -> Result<f64, String> {
-                fields
-                    .get(column)
-                    .and_then(|field| field.trim().parse::<f64>().ok())
-                    .ok_or(format!(
-                        "line {}: column {} is not a number",
-                        line_idx + 1,
-                        column + 1
-                    ))
-            };
-            run.t_s.push(value(t_column)?);
-            for (joint, pick) in picks.iter().enumerate() {
-                run.q_rad[joint].push(value(pick[0])?);
-                run.q_des_rad[joint].push(value(pick[1])?);
-                run.e_rad[joint].push(value(pick[2])?);
-                run.tau_nm[joint].push(value(pick[3])?);
-            }
-        }
-        if run.t_s.is_empty() {
-            return Err("no rows after the header".into());
+        for _ in 0..run.joints.len() {
+            run.q_rad.push(columns.next().unwrap_or_default());
+            run.q_des_rad.push(columns.next().unwrap_or_default());
+            run.e_rad.push(columns.next().unwrap_or_default());
+            run.tau_nm.push(columns.next().unwrap_or_default());
         }
         Ok(run)
     }

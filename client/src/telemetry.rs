@@ -13,6 +13,9 @@ use anyhow::Context;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use serde_json::{Map, Value, json};
+use tdcim_shm_types::telemetry_csv::{
+    self, DAEMON_COLUMNS, JOINT_COLUMNS, TRAJECTORY_COLUMNS, Tail,
+};
 use tdcim_shm_types::*;
 
 use crate::channel::iox_service_name;
@@ -25,33 +28,10 @@ pub const MCAP_SCHEMA_NAME: &str = "tdcim.Telemetry";
 /// MCAP channel metadata key: the joint names in the daemon's order, a JSON array.
 pub const MCAP_JOINT_NAMES_KEY: &str = "joint_names";
 
-/// Per-joint columns shared with `tdcim-plant-sim offline --out`, in order.
-pub const JOINT_COLUMNS: [&str; 7] = [
-    "q_rad",
-    "qd_rad_s",
-    "q_des_rad",
-    "e_rad",
-    "tau_nm",
-    "hhat_nm",
-    "eps_rad_s2",
-];
-
-/// Columns after the per-joint ones (the daemon's own).
-pub const TAIL_COLUMNS: [&str; 13] = [
-    "cycle",
-    "state",
-    "fault_code",
-    "flags",
-    "sensor_seq",
-    "wakeup_latency_ns",
-    "sensor_wait_ns",
-    "compute_ns",
-    "overrun_count",
-    "sensor_misses",
-    "telemetry_drops",
-    "trajectory_id",
-    "trajectory_time_s",
-];
+/// Columns after the per-joint ones (the daemon's own, then the reference's).
+fn tail_columns() -> impl Iterator<Item = &'static str> {
+    DAEMON_COLUMNS.into_iter().chain(TRAJECTORY_COLUMNS)
+}
 
 /// A subscriber to the daemon's telemetry.
 pub struct TelemetrySource {
@@ -202,27 +182,19 @@ pub struct CsvSink<W: Write> {
 }
 
 /// The CSV header for `joint_names` (no newline).
-pub fn csv_header(joint_names: &[String]) -> String {
-    let mut header = String::from("t_s");
-    for name in joint_names {
-        for column in JOINT_COLUMNS {
-            header.push(',');
-            header.push_str(column);
-            header.push('_');
-            header.push_str(name);
-        }
-    }
-    for column in TAIL_COLUMNS {
-        header.push(',');
-        header.push_str(column);
-    }
-    header
+#[cfg(test)]
+fn csv_header(joint_names: &[String]) -> String {
+    let mut header = Vec::new();
+    // Writing into a Vec cannot fail, and the names are UTF-8.
+    let _ = telemetry_csv::write_header(&mut header, joint_names, Tail::DaemonTrajectory);
+    String::from_utf8_lossy(&header).into_owned()
 }
 
 impl<W: Write> CsvSink<W> {
     /// Writes the header.
     pub fn new(mut out: W, joint_names: &[String]) -> anyhow::Result<CsvSink<W>> {
-        writeln!(out, "{}", csv_header(joint_names))?;
+        telemetry_csv::write_header(&mut out, joint_names, Tail::DaemonTrajectory)?;
+        writeln!(out)?;
         Ok(CsvSink {
             out,
             n_joints: joint_names.len(),
@@ -233,38 +205,15 @@ impl<W: Write> CsvSink<W> {
 
 impl<W: Write> FrameSink for CsvSink<W> {
     fn write(&mut self, frame: &TelemetryFrame) -> anyhow::Result<()> {
-        let out = &mut self.out;
-        write!(out, "{}", self.clock.t_s(frame))?;
-        for joint in 0..self.n_joints {
-            write!(
-                out,
-                ",{},{},{},{},{},{},{}",
-                frame.q_rad[joint],
-                frame.qd_rad_s[joint],
-                frame.q_des_rad[joint],
-                frame.e_rad[joint],
-                frame.tau_nm[joint],
-                frame.hhat_nm[joint],
-                frame.eps[joint]
-            )?;
-        }
-        writeln!(
-            out,
-            ",{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            frame.cycle,
-            frame.state,
-            frame.fault_code,
-            frame.flags,
-            frame.sensor_seq,
-            frame.wakeup_latency_ns,
-            frame.sensor_wait_ns,
-            frame.compute_ns,
-            frame.overrun_count,
-            frame.sensor_misses,
-            frame.telemetry_drops,
-            frame.trajectory_id,
-            frame.trajectory_time_s
+        let t_s = self.clock.t_s(frame);
+        telemetry_csv::write_row(
+            &mut self.out,
+            t_s,
+            frame,
+            self.n_joints,
+            Tail::DaemonTrajectory,
         )?;
+        writeln!(self.out)?;
         Ok(())
     }
 
@@ -290,7 +239,7 @@ pub fn mcap_schema(joint_names: &[String]) -> Value {
     let mut properties = Map::new();
     properties.insert("t_s".into(), number.clone());
     properties.insert("state_name".into(), json!({"type": "string"}));
-    for column in TAIL_COLUMNS {
+    for column in tail_columns() {
         let kind = if column == "trajectory_time_s" {
             number.clone()
         } else {
@@ -316,15 +265,7 @@ pub fn mcap_schema(joint_names: &[String]) -> Value {
 pub fn frame_json(frame: &TelemetryFrame, joint_names: &[String], t_s: f64) -> Value {
     let mut joints = Map::new();
     for (joint, name) in joint_names.iter().enumerate() {
-        let values = [
-            frame.q_rad[joint],
-            frame.qd_rad_s[joint],
-            frame.q_des_rad[joint],
-            frame.e_rad[joint],
-            frame.tau_nm[joint],
-            frame.hhat_nm[joint],
-            frame.eps[joint],
-        ];
+        let values = telemetry_csv::joint_values(frame, joint);
         let mut object = Map::new();
         for (column, value) in JOINT_COLUMNS.iter().zip(values) {
             object.insert((*column).to_string(), json!(value));

@@ -10,6 +10,7 @@
 pub mod backend;
 pub mod can_backend;
 pub mod config;
+pub mod csv_output;
 pub mod doctor;
 pub mod gateway;
 pub mod health;

@@ -28,10 +28,12 @@ use std::sync::{Arc, mpsc};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use tdcim_control::Nanos;
+use tdcim_shm_types::telemetry_csv::{self, Tail};
 use tdcim_shm_types::{STATE_FAULT, fault_name};
 use tracing::{error, info};
 
-use crate::gateway::{LogLimit, write_csv_header, write_csv_row};
+use crate::csv_output::LogLimit;
 use crate::health::HealthSnapshot;
 use crate::ring::{SharedStatus, TelemetryRecord};
 
@@ -418,21 +420,9 @@ fn write_file(job: Job, joint_names: &[String]) -> std::io::Result<()> {
     std::fs::rename(&job.tmp, &job.path)
 }
 
-fn without_newline(mut bytes: Vec<u8>) -> Vec<u8> {
-    while bytes
-        .last()
-        .is_some_and(|byte| *byte == b'\n' || *byte == b'\r')
-    {
-        bytes.pop();
-    }
-    bytes
-}
-
 /// The recorder's CSV header (see the module documentation).
 pub fn write_header(out: &mut dyn Write, joint_names: &[String]) -> std::io::Result<()> {
-    let mut base = Vec::new();
-    write_csv_header(&mut base, joint_names)?;
-    out.write_all(&without_newline(base))?;
+    telemetry_csv::write_header(out, joint_names, Tail::Daemon)?;
     write!(
         out,
         ",monotonic_ns,saturated_mask,trajectory_id,trajectory_time_s"
@@ -444,10 +434,9 @@ pub fn write_header(out: &mut dyn Write, joint_names: &[String]) -> std::io::Res
 }
 
 fn write_row(out: &mut Vec<u8>, row: &Row, n_joints: usize) -> std::io::Result<()> {
-    let mut base = Vec::with_capacity(2048);
-    write_csv_row(&mut base, &row.record, n_joints)?;
-    out.extend_from_slice(&without_newline(base));
     let frame = &row.record.frame;
+    let t_s = Nanos(row.record.measurement_time_ns).as_secs_f64();
+    telemetry_csv::write_row(out, t_s, frame, n_joints, Tail::Daemon)?;
     write!(
         out,
         ",{},{},{},{}",

@@ -7,6 +7,7 @@
 //! lockstep run over iceoryx2 sees exactly the numbers an offline run does.
 
 use std::io::Write;
+use tdcim_shm_types::telemetry_csv::{self, Tail};
 
 use tdcim_control::stability::{self, WorkspaceGrid};
 use tdcim_control::trajectory::ReferenceSample;
@@ -268,22 +269,10 @@ pub fn fill_input(
     input.qdd_des_rad_s2 = reference.qdd_rad_s2;
 }
 
-/// Writes the CSV header: `t_s` then, per joint, q, qd, q_des, e, tau, hhat, eps.
+/// Writes the CSV header: `t_s` then, per joint, q, qd, q_des, e, tau, hhat, eps (the
+/// telemetry CSV's columns, [`telemetry_csv::JOINT_COLUMNS`]).
 pub fn write_csv_header(out: &mut dyn Write, joint_names: &[String]) -> std::io::Result<()> {
-    write!(out, "t_s")?;
-    for name in joint_names {
-        for column in [
-            "q_rad",
-            "qd_rad_s",
-            "q_des_rad",
-            "e_rad",
-            "tau_nm",
-            "hhat_nm",
-            "eps_rad_s2",
-        ] {
-            write!(out, ",{column}_{name}")?;
-        }
-    }
+    telemetry_csv::write_header(out, joint_names, Tail::None)?;
     writeln!(out)
 }
 
@@ -296,16 +285,17 @@ pub fn write_csv_row(
 ) -> std::io::Result<()> {
     write!(out, "{}", record.input.now.as_secs_f64())?;
     for joint_idx in 0..n_joints {
-        write!(
+        telemetry_csv::write_joint_values(
             out,
-            ",{},{},{},{},{},{},{}",
-            record.input.q_rad[joint_idx],
-            record.input.qd_rad_s[joint_idx],
-            record.input.q_des_rad[joint_idx],
-            record.output.diag.e_rad[joint_idx],
-            record.output.tau_nm[joint_idx],
-            record.output.diag.hhat_nm[joint_idx],
-            record.output.diag.eps_rad_s2[joint_idx],
+            &[
+                record.input.q_rad[joint_idx],
+                record.input.qd_rad_s[joint_idx],
+                record.input.q_des_rad[joint_idx],
+                record.output.diag.e_rad[joint_idx],
+                record.output.tau_nm[joint_idx],
+                record.output.diag.hhat_nm[joint_idx],
+                record.output.diag.eps_rad_s2[joint_idx],
+            ],
         )?;
     }
     writeln!(out)

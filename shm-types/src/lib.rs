@@ -44,6 +44,8 @@ mod header;
 mod sensor;
 mod service;
 mod telemetry;
+#[cfg(feature = "std")]
+pub mod telemetry_csv;
 mod text;
 
 #[cfg(test)]

@@ -18,6 +18,8 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
+use tdcim_shm_types::telemetry_csv::CsvTable;
+
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 
@@ -405,12 +407,15 @@ impl LineCounter {
     }
 }
 
-/// A CSV file with a header, as columns of text.
-pub struct Csv {
-    /// Column names.
-    pub header: Vec<String>,
-    /// Rows (complete lines only).
-    pub rows: Vec<Vec<String>>,
+/// A telemetry CSV file read with the shared reader ([`CsvTable`]: `header`, `rows`); a
+/// missing column panics with its name.
+pub struct Csv(CsvTable);
+
+impl std::ops::Deref for Csv {
+    type Target = CsvTable;
+    fn deref(&self) -> &CsvTable {
+        &self.0
+    }
 }
 
 impl Csv {
@@ -418,33 +423,26 @@ impl Csv {
     pub fn read(path: &Path) -> Csv {
         let text =
             std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        let mut lines = text.lines();
-        let header = lines
-            .next()
-            .unwrap_or_default()
-            .split(',')
-            .map(str::to_string)
-            .collect();
-        let rows = lines
-            .map(|line| line.split(',').map(str::to_string).collect())
-            .collect();
-        Csv { header, rows }
+        Csv(CsvTable::parse(&text))
     }
 
     /// Index of a column.
     pub fn column(&self, name: &str) -> usize {
-        self.header
-            .iter()
-            .position(|column| column == name)
+        self.0
+            .column(name)
             .unwrap_or_else(|| panic!("no column {name} in {:?}", self.header))
     }
 
-    /// A column parsed as `f64`.
+    /// A column parsed as `f64` (NaN where a cell is not a number).
     pub fn floats(&self, name: &str) -> Vec<f64> {
         let idx = self.column(name);
         self.rows
             .iter()
-            .map(|row| row[idx].parse::<f64>().unwrap_or(f64::NAN))
+            .map(|row| {
+                row.get(idx)
+                    .and_then(|cell| cell.trim().parse::<f64>().ok())
+                    .unwrap_or(f64::NAN)
+            })
             .collect()
     }
 }
