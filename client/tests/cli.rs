@@ -423,15 +423,7 @@ fn record_to_mcap_reads_back_every_cycle_and_reports_gaps() {
 fn synthetic_run_csv(dir: &Path) -> PathBuf {
     let mut text = String::from("t_s");
     for joint in ["shoulder", "elbow"] {
-        for column in [
-            "q_rad",
-            "qd_rad_s",
-            "q_des_rad",
-            "e_rad",
-            "tau_nm",
-            "hhat_nm",
-            "eps_rad_s2",
-        ] {
+        for column in tdcim_shm_types::telemetry_csv::JOINT_COLUMNS {
             text.push_str(&format!(",{column}_{joint}"));
         }
     }
