@@ -89,28 +89,18 @@ fn plant_stub(
         .unwrap();
     let sensor_name = service_name(&instance, SENSOR_SERVICE).unwrap();
     let command_name = service_name(&instance, COMMAND_SERVICE).unwrap();
-    let sensor = node
-        .service_builder(&sensor_name.as_str().try_into().unwrap())
-        .publish_subscribe::<SensorFrame>()
-        .max_publishers(1)
-        .max_subscribers(1)
-        .history_size(0)
-        .subscriber_max_buffer_size(1)
-        .subscriber_max_borrowed_samples(1)
-        .enable_safe_overflow(true)
-        .create()
-        .unwrap();
-    let command = node
-        .service_builder(&command_name.as_str().try_into().unwrap())
-        .publish_subscribe::<CommandFrame>()
-        .max_publishers(1)
-        .max_subscribers(1)
-        .history_size(0)
-        .subscriber_max_buffer_size(1)
-        .subscriber_max_borrowed_samples(1)
-        .enable_safe_overflow(true)
-        .create()
-        .unwrap();
+    let sensor = rt_service(
+        node.service_builder(&sensor_name.as_str().try_into().unwrap())
+            .publish_subscribe::<SensorFrame>(),
+    )
+    .create()
+    .unwrap();
+    let command = rt_service(
+        node.service_builder(&command_name.as_str().try_into().unwrap())
+            .publish_subscribe::<CommandFrame>(),
+    )
+    .create()
+    .unwrap();
     let publisher = sensor.publisher_builder().create().unwrap();
     let subscriber = command.subscriber_builder().create().unwrap();
     ready.store(true, Ordering::Release);

@@ -35,7 +35,7 @@ use tdcim_shm_types::{
     COMMAND_SERVICE, CommandFrame, JOINT_STATUS_TORQUE_ENABLED, JOINT_STATUS_VALID,
     PLANT_ATTRIBUTE_JOINTS, PLANT_ATTRIBUTE_MODE, PLANT_LOCKSTEP, PLANT_MODE_LOCKSTEP,
     PLANT_MODE_REAL_TIME, PLANT_TORQUE_ENABLED, PLANT_WATCHDOG_TRIPPED, SENSOR_SERVICE,
-    SensorFrame, service_name,
+    SensorFrame, rt_service, service_name,
 };
 
 /// Options of `serve`.
@@ -214,40 +214,28 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
             )
         }
     };
-    let sensor_service = node
-        .service_builder(
+    let sensor_service = rt_service(
+        node.service_builder(
             &sensor_name
                 .as_str()
                 .try_into()
                 .map_err(iox("service name"))?,
         )
-        .publish_subscribe::<SensorFrame>()
-        .max_publishers(1)
-        .max_subscribers(1)
-        .max_nodes(4)
-        .history_size(0)
-        .subscriber_max_buffer_size(1)
-        .subscriber_max_borrowed_samples(1)
-        .enable_safe_overflow(true)
-        .open_or_create_with_attributes(&attributes)
-        .map_err(exists_otherwise("sensor"))?;
-    let command_service = node
-        .service_builder(
+        .publish_subscribe::<SensorFrame>(),
+    )
+    .open_or_create_with_attributes(&attributes)
+    .map_err(exists_otherwise("sensor"))?;
+    let command_service = rt_service(
+        node.service_builder(
             &command_name
                 .as_str()
                 .try_into()
                 .map_err(iox("service name"))?,
         )
-        .publish_subscribe::<CommandFrame>()
-        .max_publishers(1)
-        .max_subscribers(1)
-        .max_nodes(4)
-        .history_size(0)
-        .subscriber_max_buffer_size(1)
-        .subscriber_max_borrowed_samples(1)
-        .enable_safe_overflow(true)
-        .open_or_create_with_attributes(&attributes)
-        .map_err(exists_otherwise("command"))?;
+        .publish_subscribe::<CommandFrame>(),
+    )
+    .open_or_create_with_attributes(&attributes)
+    .map_err(exists_otherwise("command"))?;
     let publisher = sensor_service
         .publisher_builder()
         .max_loaned_samples(1)

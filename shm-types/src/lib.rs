@@ -41,6 +41,7 @@ mod control_channel;
 #[cfg(feature = "std")]
 mod domain;
 mod header;
+mod qos;
 mod sensor;
 mod service;
 mod telemetry;
@@ -58,6 +59,7 @@ pub use control_channel::*;
 #[cfg(feature = "std")]
 pub use domain::*;
 pub use header::*;
+pub use qos::*;
 pub use sensor::*;
 pub use service::*;
 pub use telemetry::*;

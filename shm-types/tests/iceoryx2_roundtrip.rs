@@ -48,17 +48,11 @@ fn type_names_are_explicit_and_versioned() {
 #[test]
 fn sensor_frame_pub_sub_round_trip() -> TestResult {
     let node = node()?;
-    let service = node
-        .service_builder(&unique("sensor", SENSOR_SERVICE)?)
-        .publish_subscribe::<SensorFrame>()
-        .max_publishers(1)
-        .max_subscribers(1)
-        .max_nodes(2)
-        .history_size(0)
-        .subscriber_max_buffer_size(1)
-        .subscriber_max_borrowed_samples(1)
-        .enable_safe_overflow(true)
-        .create()?;
+    let service = rt_service(
+        node.service_builder(&unique("sensor", SENSOR_SERVICE)?)
+            .publish_subscribe::<SensorFrame>(),
+    )
+    .create()?;
     let publisher = service.publisher_builder().max_loaned_samples(1).create()?;
     let subscriber = service.subscriber_builder().create()?;
 

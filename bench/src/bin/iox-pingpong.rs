@@ -29,17 +29,10 @@ fn rt_service<T: std::fmt::Debug + ZeroCopySend + 'static>(
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
 > {
     let name: ServiceName = service_name(instance, base)?.as_str().try_into()?;
-    Ok(node
-        .service_builder(&name)
-        .publish_subscribe::<T>()
-        .max_publishers(1)
-        .max_subscribers(1)
-        .max_nodes(2)
-        .history_size(0)
-        .subscriber_max_buffer_size(1)
-        .subscriber_max_borrowed_samples(1)
-        .enable_safe_overflow(true)
-        .open_or_create()?)
+    Ok(
+        tdcim_shm_types::rt_service(node.service_builder(&name).publish_subscribe::<T>())
+            .open_or_create()?,
+    )
 }
 
 /// The answering side: every sensor frame gets a command frame carrying its sequence.
