@@ -34,7 +34,7 @@ pub(crate) fn bench_step(c: &mut Criterion) {
                             input.q_rad[joint_idx] = phase.sin() * 0.1;
                             input.qd_rad_s[joint_idx] = phase.cos() * 0.1;
                         }
-                        black_box(controller.step(black_box(&input), &mut output));
+                        let _ = black_box(controller.step(black_box(&input), &mut output));
                     });
                 },
             );

@@ -106,6 +106,7 @@ impl StepOutput {
 }
 
 /// How a step went. Anything but `Ok` and `Warmup` is for the safety supervisor to judge.
+#[must_use = "a step that did not run the law (warm-up, gap, non-finite input) says so here"]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StepStatus {
     /// The control law ran.

@@ -625,7 +625,7 @@ fn residual_after(single: &crate::ControllerConfig, inertia_kg_m2: f64, duration
         input.now = Nanos(single.nominal_period.0.saturating_mul(step_idx as u64 + 1));
         input.q_rad[0] = q_rad;
         input.qd_rad_s[0] = qd_rad_s;
-        controller.step(&input, &mut output);
+        let _ = controller.step(&input, &mut output);
         pending_nm.copy_within(1..=delay, 0);
         pending_nm[delay] = output.tau_nm[0];
         let accel = pending_nm[0] / inertia_kg_m2;

@@ -37,7 +37,7 @@ fn final_error_rad(kd: f64, kp: f64) -> f64 {
         input.q_rad[0] = q;
         input.qd_rad_s[0] = qd;
         input.q_des_rad[0] = 0.01;
-        controller.step(&input, &mut output);
+        let _ = controller.step(&input, &mut output);
         tau = output.tau_nm[0];
         if step >= 2800 {
             worst = worst.max((0.01 - q).abs());

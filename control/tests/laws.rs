@@ -37,7 +37,7 @@ fn record_closed_loop(config: ControllerConfig, n_steps: usize) -> Vec<Recorded>
         input.q_des_rad[0] = 0.2 * (2.0 * t_s).sin();
         input.qd_des_rad_s[0] = 0.4 * (2.0 * t_s).cos();
         input.qdd_des_rad_s2[0] = -0.8 * (2.0 * t_s).sin();
-        controller.step(&input, &mut output);
+        let _ = controller.step(&input, &mut output);
         let tau_nm = output.tau_nm[0];
         recorded.push(Recorded {
             input,
@@ -64,7 +64,7 @@ fn replay(config: ControllerConfig, records: &[Recorded]) -> Vec<f64> {
         .iter()
         .map(|record| {
             controller.set_applied_torque(&tau_applied_nm);
-            controller.step(&record.input, &mut output);
+            let _ = controller.step(&record.input, &mut output);
             tau_applied_nm[0] = record.tau_applied_nm;
             output.tau_nm[0]
         })
@@ -141,7 +141,7 @@ fn tdcim_correction_is_the_previous_tde_error() {
         "no u before the first law step"
     );
     assert!((output.tau_nm[0] - 0.1 * u_first).abs() < 1e-15);
-    controller.step(&input, &mut output);
+    let _ = controller.step(&input, &mut output);
     assert!(
         (output.diag.eps_rad_s2[0] - u_first).abs() < 1e-12,
         "eps {}",
@@ -178,7 +178,7 @@ fn reset_from_a_measured_state_is_bumpless() {
         );
         if kind != ControllerKind::Pd {
             for _ in 0..5 {
-                controller.step(&input, &mut output);
+                let _ = controller.step(&input, &mut output);
                 for joint_idx in 0..2 {
                     let jump_nm = (output.tau_nm[joint_idx] - tau_hold_nm[joint_idx]).abs();
                     assert!(
@@ -200,10 +200,10 @@ fn saturated_torque_is_what_gets_fed_back() {
     input.dt = PERIOD;
     input.q_des_rad[0] = 1.0; // KP e = 100 rad/s^2, Mbar u = 50 Nm >> 2 Nm
     let mut output = StepOutput::ZERO;
-    controller.step(&input, &mut output); // warm-up: seeds the history
-    controller.step(&input, &mut output); // first law step: Hhat = 0, tau = min(50, 2)
+    let _ = controller.step(&input, &mut output); // warm-up: seeds the history
+    let _ = controller.step(&input, &mut output); // first law step: Hhat = 0, tau = min(50, 2)
     for _ in 0..100 {
-        controller.step(&input, &mut output);
+        let _ = controller.step(&input, &mut output);
         assert_eq!(output.tau_nm[0], 2.0);
         assert_eq!(output.diag.saturated_mask, 1);
         // Hhat = tau_applied(t-L) - Mbar q'': the stored torque is the applied 2 Nm, not the
@@ -221,8 +221,8 @@ fn non_finite_input_repeats_the_previous_torque() {
     input.dt = PERIOD;
     input.q_des_rad[0] = 0.05;
     let mut output = StepOutput::ZERO;
-    controller.step(&input, &mut output);
-    controller.step(&input, &mut output);
+    let _ = controller.step(&input, &mut output);
+    let _ = controller.step(&input, &mut output);
     let before_nm = output.tau_nm[0];
     for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
         let mut broken = input;
@@ -245,8 +245,8 @@ fn a_long_gap_holds_the_delay_estimate() {
     let mut input = StepInput::ZERO;
     input.dt = PERIOD;
     let mut output = StepOutput::ZERO;
-    controller.step(&input, &mut output);
-    controller.step(&input, &mut output);
+    let _ = controller.step(&input, &mut output);
+    let _ = controller.step(&input, &mut output);
     let hhat_before_nm = output.diag.hhat_nm[0];
     input.dt = Nanos(80_000_000); // above max_dt = 50 ms
     input.qd_rad_s[0] = 5.0; // a velocity jump that would otherwise read as a huge q''
@@ -312,7 +312,7 @@ fn tdcim_on_delayed_inertia(
         input.q_des_rad[0] = 0.2 * (2.0 * t_s).sin();
         input.qd_des_rad_s[0] = 0.4 * (2.0 * t_s).cos();
         input.qdd_des_rad_s2[0] = -0.8 * (2.0 * t_s).sin();
-        controller.step(&input, &mut output);
+        let _ = controller.step(&input, &mut output);
         if step_idx > 0 {
             max_error_rad = max_error_rad.max(output.diag.e_rad[0].abs());
         }

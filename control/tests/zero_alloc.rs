@@ -32,7 +32,7 @@ fn run(form: TdcimForm, accel_source: AccelSource) -> Counts {
                 input.qd_rad_s[joint_idx] = (t_s + joint_idx as f64).cos() * 0.1;
                 input.q_des_rad[joint_idx] = (t_s * 1.1).sin() * 0.1;
             }
-            std::hint::black_box(controller.step(&input, &mut output));
+            let _ = std::hint::black_box(controller.step(&input, &mut output));
         }
     });
     counts

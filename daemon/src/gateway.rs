@@ -582,8 +582,8 @@ impl ServerState {
             .map_err(|error| (REJECT_BAD_REQUEST, error.to_string()))?;
         let state = status.state.load(Ordering::Relaxed);
         let state_text = state_name(state);
-        let need_state = |allowed: &[u32], what: &str| -> Result<(), (u32, String)> {
-            if allowed.contains(&state) {
+        let need_state = |request: Request, what: &str| -> Result<(), (u32, String)> {
+            if request.allowed_in(state_of(status)) {
                 Ok(())
             } else {
                 Err((
@@ -595,7 +595,7 @@ impl ServerState {
         match kind {
             RequestKind::Status => Ok(self.health_message()),
             RequestKind::Start => {
-                need_state(&[STATE_READY], "start")?;
+                need_state(Request::Start, "start")?;
                 let id = request.trajectory_id;
                 if let Some(first) = self.committed_first_point(id) {
                     let n = self.n_joints;
@@ -650,17 +650,17 @@ impl ServerState {
                 Ok(format!("starting trajectory {id}"))
             }
             RequestKind::Stop => {
-                need_state(&[STATE_RUNNING, STATE_STOPPING, STATE_READY], "stop")?;
+                need_state(Request::Stop, "stop")?;
                 self.push(ends, RtCommand::Request(Request::Stop))?;
                 Ok("decelerating to hold".into())
             }
             RequestKind::Hold => {
-                need_state(&[STATE_RUNNING], "hold")?;
+                need_state(Request::Hold, "hold")?;
                 self.push(ends, RtCommand::Request(Request::Hold))?;
                 Ok("trajectory clock paused".into())
             }
             RequestKind::Resume => {
-                need_state(&[STATE_RUNNING], "resume")?;
+                need_state(Request::Resume, "resume")?;
                 self.push(ends, RtCommand::Request(Request::Resume))?;
                 Ok("trajectory clock running".into())
             }
@@ -669,7 +669,7 @@ impl ServerState {
                 Ok("torque off, fault estop".into())
             }
             RequestKind::ResetFault => {
-                need_state(&[STATE_FAULT], "reset-fault")?;
+                need_state(Request::ResetFault, "reset-fault")?;
                 self.push(ends, RtCommand::Request(Request::ResetFault))?;
                 Ok(format!(
                     "back to ready, holding the measured position, on the next valid sensor \

@@ -9,17 +9,23 @@
 
 pub mod backend;
 pub mod can_backend;
+pub mod clock;
 pub mod config;
 pub mod csv_output;
 pub mod doctor;
 pub mod gateway;
 pub mod health;
+pub mod loop_stats;
 pub mod monitors;
+pub mod motion;
+pub mod realtime;
 pub mod recorder;
 pub mod ring;
 pub mod rt_loop;
 pub mod safety_config;
 pub mod scenario;
+pub mod sensing;
+pub mod settings;
 pub mod stream;
 pub mod supervisor;
 pub mod sys;

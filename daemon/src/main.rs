@@ -20,7 +20,7 @@ use tdcimd::csv_output::CsvOutput;
 use tdcimd::gateway::{self, GatewaySettings};
 use tdcimd::recorder::RecorderSettings;
 use tdcimd::ring::{self, Event, Reference, ReferenceSlot, SharedStatus};
-use tdcimd::rt_loop::{self, LoopHistograms, LoopSettings, LoopTotals, RtLoop};
+use tdcimd::rt_loop::{LoopHistograms, LoopTotals, RtLoop};
 use tdcimd::scenario::ScenarioTrajectory;
 use tdcimd::upload::{Upload, UploadLimits};
 use tracing::{error, info, warn};
@@ -519,29 +519,13 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
 
     let (rt_ends, gateway_ends, mut events, active) = ring::build(config.telemetry.ring_capacity);
     let status = Arc::new(SharedStatus::new());
-    let settings = LoopSettings {
-        period_ns: config.period().0,
-        lockstep: cli.lockstep,
-        sensor_deadline_ns: u64::from(config.cycle.sensor_deadline_us) * 1_000,
-        lockstep_timeout_ns: u64::from(config.cycle.lockstep_timeout_ms) * 1_000_000,
-        sensor_timeout_cycles: config.cycle.sensor_timeout_cycles,
-        n_joints,
-        stop_time_s: config.trajectory.stop_time_s,
-    };
-    let mut motion = rt_loop::MotionSettings {
-        stream_delay_s: config.trajectory.stream_delay_s,
-        stream_timeout_s: config.trajectory.stream_timeout_s,
-        ..rt_loop::MotionSettings::default()
-    };
-    for (joint_idx, joint) in config.joints.iter().enumerate() {
-        motion.stop_limits.qdd_max_rad_s2[joint_idx] = joint.acceleration_limit_rad_s2;
-        motion.stop_limits.jerk_max_rad_s3[joint_idx] = joint.jerk_limit_rad_s3;
-    }
+    let settings = config.loop_settings(cli.lockstep);
+    let motion = config.motion_settings();
     let autostart = initial.is_some() && !cli.no_autostart;
     let (setup_tx, setup_rx) = std::sync::mpsc::channel::<Result<Vec<String>, String>>();
     let rt_status = Arc::clone(&status);
     let rt_config = config.clone();
-    let safety_limits = tdcimd::monitors::SafetyLimits::from_config(&config);
+    let safety_limits = config.safety_limits();
     let recorder_settings = config.recorder.enabled.then(|| {
         RecorderSettings::new(
             &config.recorder,
@@ -681,7 +665,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
                     return None;
                 }
             };
-            let report = match rt_loop::setup_realtime(&rt_config.rt) {
+            let report = match tdcimd::realtime::setup_realtime(&rt_config.rt) {
                 Ok(report) => report,
                 Err(message) => {
                     let _ = setup_tx.send(Err(format!("rt.require_rt = true: {message}")));

@@ -443,52 +443,11 @@ impl SafetyLimits {
             stop_accel_rad_s2: [20.0; MAX_JOINTS],
             stop_jerk_rad_s3: [400.0; MAX_JOINTS],
             torque_off_after_stop: true,
-            // Off: a stop is done when its plan ends (`from_config` arms it).
+            // Off: a stop is done when its plan ends (`DaemonConfig::safety_limits` arms it).
             rest_velocity_rad_s: f64::INFINITY,
             rest_cycles: 1,
             stop_timeout_s: f64::INFINITY,
         }
-    }
-
-    /// From a validated configuration.
-    pub fn from_config(config: &crate::config::DaemonConfig) -> SafetyLimits {
-        let n = config.n_joints().min(MAX_JOINTS);
-        let safety = &config.safety;
-        let mut limits = SafetyLimits::minimal(n, config.cycle.sensor_timeout_cycles);
-        limits.sensor_max_age_ns = u64::from(safety.sensor_max_age_us) * 1_000;
-        limits.encoder_frozen_cycles = safety.encoder_frozen_cycles;
-        limits.encoder_frozen_min_velocity_rad_s = safety.encoder_frozen_min_velocity_rad_s;
-        limits.period_s = config.period().as_secs_f64();
-        if config.backend.kind == crate::config::BackendKind::Can {
-            // Counts per joint revolution = motor counts × gear.
-            for (joint_idx, axis) in config.backend.axes.iter().enumerate().take(n) {
-                let counts_per_joint_rev = f64::from(axis.counts_per_rev) * axis.gear_ratio;
-                if counts_per_joint_rev > 0.0 {
-                    limits.position_resolution_rad[joint_idx] =
-                        core::f64::consts::TAU / counts_per_joint_rev;
-                }
-            }
-        }
-        for (joint_idx, joint) in config.joints.iter().enumerate().take(n) {
-            limits.q_min_rad[joint_idx] =
-                joint.position_limit_rad[0] - safety.position_tolerance_rad;
-            limits.q_max_rad[joint_idx] =
-                joint.position_limit_rad[1] + safety.position_tolerance_rad;
-            limits.qd_max_rad_s[joint_idx] =
-                joint.velocity_limit_rad_s * safety.velocity_limit_factor;
-        }
-        limits.following_error_rad = safety.following_error_rad.to_array(n);
-        let rate_hz = f64::from(config.cycle.rate_hz);
-        limits.torque_saturation_cycles = (safety.torque_saturation_s * rate_hz).ceil() as u32;
-        limits.deadline_misses = safety.deadline_misses;
-        limits.deadline_window_cycles = safety.deadline_window_cycles.clamp(1, MAX_DEADLINE_WINDOW);
-        limits.stop_accel_rad_s2 = safety.stop_accel_rad_s2.to_array(n);
-        limits.stop_jerk_rad_s3 = safety.stop_jerk_rad_s3.to_array(n);
-        limits.torque_off_after_stop = safety.torque_off_after_stop;
-        limits.rest_velocity_rad_s = safety.rest_velocity_rad_s;
-        limits.rest_cycles = safety.rest_cycles.max(1);
-        limits.stop_timeout_s = safety.stop_timeout_s;
-        limits
     }
 }
 

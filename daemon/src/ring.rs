@@ -251,6 +251,24 @@ pub struct SharedStatus {
 }
 
 impl SharedStatus {
+    /// Publishes the RT thread's cycle `frame` (heartbeat first) and the measured
+    /// positions `q_rad` of the used joints; relaxed stores, no allocation.
+    pub fn publish_cycle(&self, frame: &TelemetryFrame, q_rad: &[f64]) {
+        self.heartbeat.store(frame.cycle, Ordering::Release);
+        if frame.flags & tdcim_shm_types::TELEMETRY_FLAG_SENSOR_MISS == 0 {
+            self.good_cycles.fetch_add(1, Ordering::Relaxed);
+        }
+        self.state.store(frame.state, Ordering::Relaxed);
+        self.fault_code.store(frame.fault_code, Ordering::Relaxed);
+        self.flags.store(frame.flags, Ordering::Relaxed);
+        self.overruns.store(frame.overrun_count, Ordering::Relaxed);
+        self.sensor_misses
+            .store(frame.sensor_misses, Ordering::Relaxed);
+        for (bits, q) in self.q_rad_bits.iter().zip(q_rad) {
+            bits.store(q.to_bits(), Ordering::Relaxed);
+        }
+    }
+
     /// Zeroed, state Init.
     pub fn new() -> SharedStatus {
         SharedStatus {
@@ -312,6 +330,33 @@ pub struct RtEnds {
     pub slots_in: Consumer<Box<ReferenceSlot>>,
     /// Reference slots given back to the gateway, never freed in the RT thread.
     pub slots_out: Producer<Box<ReferenceSlot>>,
+}
+
+/// The RT thread's ends of the slot and event rings, as playback's [`Outbox`].
+pub struct RingOutbox<'a> {
+    ends: &'a mut RtEnds,
+    cycle: u64,
+}
+
+impl RingOutbox<'_> {
+    /// The outbox of cycle `cycle`.
+    pub fn new(ends: &mut RtEnds, cycle: u64) -> RingOutbox<'_> {
+        RingOutbox { ends, cycle }
+    }
+}
+
+impl crate::motion::Outbox for RingOutbox<'_> {
+    fn give_back(&mut self, slot: Box<ReferenceSlot>) {
+        if let Err(rtrb::PushError::Full(slot)) = self.ends.slots_out.push(slot) {
+            // Cannot happen (the ring holds every slot there is); never free in the RT thread.
+            core::mem::forget(slot);
+        }
+    }
+
+    fn emit(&mut self, event: crate::motion::MotionEvent) {
+        // A full event ring loses the event; the telemetry still shows the state.
+        let _ = self.ends.events.push(event.at(self.cycle));
+    }
 }
 
 /// The gateway's ends.

@@ -102,15 +102,109 @@ pub enum Request {
     ResetFault,
 }
 
+impl Request {
+    /// Whether the request may act in `state`: the one rule, applied by the supervisor and
+    /// asked by the gateway before a request reaches the RT thread. What the moment must also
+    /// offer (a prepared trajectory for Start; a valid frame and a finished reaction stop for
+    /// ResetFault) the supervisor checks when the request arrives.
+    pub const fn allowed_in(self, state: State) -> bool {
+        match self {
+            Request::EStop => true,
+            Request::Start => matches!(state, State::Ready),
+            Request::Stop => matches!(state, State::Ready | State::Running | State::Stopping),
+            Request::Hold | Request::Resume => matches!(state, State::Running),
+            Request::ResetFault => matches!(state, State::Fault),
+        }
+    }
+}
+
+/// A ResetFault waits this many cycles for a valid fresh sensor frame (the supervisor re-arms
+/// only on one), then is rejected ([`Gated::ResetExpired`]).
+pub const RESET_WAIT_CYCLES: u32 = 100;
+
+/// What [`RequestGate::take`] lets through this cycle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Gated {
+    /// This request (or none) goes to [`Supervisor::step`].
+    Request(Option<Request>),
+    /// The pending ResetFault waited this many cycles without a valid frame: dropped.
+    ResetExpired(u32),
+}
+
+/// The request of the cycle boundary and the two that wait for a frame: a ResetFault waits
+/// (bounded) for a valid fresh frame, the autostart Start for the first one. What a request
+/// may do is then [`Request::allowed_in`]'s and the supervisor's to decide.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RequestGate {
+    pending: Option<Request>,
+    reset_wait_cycles: u32,
+    /// The `--start` (autostart) request waits in Init for the first valid sensor frame: the
+    /// plant may publish its first frame a few cycles after the loop starts.
+    autostart_waiting: bool,
+}
+
+impl RequestGate {
+    /// With `autostart`, a Start waits for the first valid frame.
+    pub const fn new(autostart: bool) -> RequestGate {
+        RequestGate {
+            pending: if autostart {
+                Some(Request::Start)
+            } else {
+                None
+            },
+            reset_wait_cycles: 0,
+            autostart_waiting: autostart,
+        }
+    }
+
+    /// A request for the next cycle boundary (the last one wins).
+    pub fn put(&mut self, request: Request) {
+        self.pending = Some(request);
+    }
+
+    /// The request the supervisor sees this cycle, in `state` with a `valid` fresh frame (or
+    /// not).
+    pub fn take(&mut self, state: State, valid: bool) -> Gated {
+        let mut request = self.pending.take();
+        let mut gated = Gated::Request(None);
+        if request == Some(Request::ResetFault) && state == State::Fault {
+            if valid {
+                self.reset_wait_cycles = 0;
+            } else if self.reset_wait_cycles < RESET_WAIT_CYCLES {
+                self.reset_wait_cycles += 1;
+                self.pending = request.take();
+            } else {
+                gated = Gated::ResetExpired(self.reset_wait_cycles);
+                self.reset_wait_cycles = 0;
+                request = None;
+            }
+        } else if request == Some(Request::Start)
+            && self.autostart_waiting
+            && state == State::Init
+            && !valid
+        {
+            // No first frame yet: the supervisor stays in Init this cycle. With the first
+            // frame the request goes through (Init -> Ready -> Running in that same cycle).
+            self.pending = request.take();
+        } else if request.is_some() {
+            self.reset_wait_cycles = 0;
+        }
+        if state != State::Init {
+            self.autostart_waiting = false;
+        }
+        match gated {
+            Gated::ResetExpired(_) => gated,
+            Gated::Request(_) => Gated::Request(request),
+        }
+    }
+}
+
 /// What the supervisor sees in one cycle.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CycleInput {
-    /// A new sensor frame arrived this cycle.
-    pub sensor_fresh: bool,
-    /// The frame's header matches (magic, ABI, joint count).
-    pub sensor_header_ok: bool,
-    /// Every used position and velocity is finite.
-    pub sensor_finite: bool,
+    /// A new sensor frame arrived this cycle, its header matches (magic, ABI, joint count)
+    /// and every used position and velocity is finite.
+    pub sensor_valid: bool,
     /// The sensing monitors' verdict for this cycle.
     pub fault: Option<Fault>,
     /// The operator's request, if any.
@@ -119,28 +213,20 @@ pub struct CycleInput {
     pub trajectory_ready: bool,
     /// The running trajectory reached its end this cycle.
     pub trajectory_done: bool,
-    /// The controlled stop's plan (Stopping) has ended.
-    pub stop_done: bool,
-    /// The fault reaction's stop plan has ended.
-    pub reaction_done: bool,
-    /// Whether the stop in progress (either) is at rest by the measured velocities
-    /// ([`crate::monitors::RestMonitor`]). A stop is done only when its plan has ended *and*
-    /// this is `AtRest`; `TimedOut` cuts the torque.
+    /// Whether the stop in progress (Stopping, or the fault reaction's) has finished: its
+    /// plan has ended and the measured velocities are at rest (`AtRest`, decided by
+    /// [`crate::motion::Motion::stop_progress`]); `TimedOut` cuts the torque.
     pub stop_progress: StopProgress,
 }
 
 impl CycleInput {
     /// A quiet cycle with a fresh, valid frame.
     pub const GOOD: CycleInput = CycleInput {
-        sensor_fresh: true,
-        sensor_header_ok: true,
-        sensor_finite: true,
+        sensor_valid: true,
         fault: None,
         request: None,
         trajectory_ready: false,
         trajectory_done: false,
-        stop_done: false,
-        reaction_done: false,
         stop_progress: StopProgress::Moving,
     };
 }
@@ -335,13 +421,14 @@ impl Supervisor {
             }
             return out;
         }
-        let valid_frame = input.sensor_fresh && input.sensor_header_ok && input.sensor_finite;
+        let valid_frame = input.sensor_valid;
         if self.state == State::Init && valid_frame {
             self.go(&mut out, State::Ready, FAULT_NONE, Reason::FirstSensorFrame);
         }
         if let Some(request) = input.request {
             let reason = Reason::Requested(request);
             match (self.state, request) {
+                _ if !request.allowed_in(self.state) => out.rejected = Some(request),
                 (State::Fault, Request::EStop) => {
                     if self.fault_torque != FaultTorque::Off {
                         self.fault_torque = FaultTorque::Off;
@@ -358,9 +445,10 @@ impl Supervisor {
                 (State::Running, Request::Stop) => {
                     self.go(&mut out, State::Stopping, FAULT_NONE, reason)
                 }
-                (State::Ready | State::Stopping, Request::Stop) => {}
-                (State::Running, Request::Hold) => self.holding = true,
-                (State::Running, Request::Resume) => self.holding = false,
+                // Ready or Stopping: nothing (more) to stop.
+                (_, Request::Stop) => {}
+                (_, Request::Hold) => self.holding = true,
+                (_, Request::Resume) => self.holding = false,
                 (State::Fault, Request::ResetFault)
                     if valid_frame && self.fault_torque != FaultTorque::Stopping =>
                 {
@@ -381,12 +469,10 @@ impl Supervisor {
             {
                 self.enter_fault(&mut out, fault);
             }
-            State::Stopping if input.stop_done && at_rest => {
+            State::Stopping if at_rest => {
                 self.go(&mut out, State::Ready, FAULT_NONE, Reason::StopDone)
             }
-            State::Fault
-                if self.fault_torque == FaultTorque::Stopping && input.reaction_done && at_rest =>
-            {
+            State::Fault if self.fault_torque == FaultTorque::Stopping && at_rest => {
                 self.fault_torque = if self.torque_off_after_stop {
                     FaultTorque::Off
                 } else {
@@ -453,12 +539,12 @@ mod tests {
         let mut supervisor = Supervisor::new(true);
         supervisor.step(&CycleInput::GOOD);
         supervisor.step(&CycleInput {
-            sensor_fresh: false,
+            sensor_valid: false,
             ..CycleInput::GOOD
         });
         assert_eq!(supervisor.state(), State::Ready);
         supervisor.step(&CycleInput {
-            sensor_fresh: false,
+            sensor_valid: false,
             fault: Some(Fault::SensorStale { misses: 3 }),
             ..CycleInput::GOOD
         });
@@ -466,7 +552,7 @@ mod tests {
         assert_eq!(supervisor.fault_code(), FAULT_SENSOR_STALE);
         // Reset needs a valid frame.
         let out = supervisor.step(&CycleInput {
-            sensor_fresh: false,
+            sensor_valid: false,
             fault: Some(Fault::SensorStale { misses: 4 }),
             request: Some(Request::ResetFault),
             ..CycleInput::GOOD
@@ -485,7 +571,7 @@ mod tests {
         let mut supervisor = Supervisor::new(true);
         supervisor.step(&CycleInput::GOOD);
         supervisor.step(&CycleInput {
-            sensor_finite: false,
+            sensor_valid: false,
             fault: Some(Fault::NonFiniteSensor { joint: 0 }),
             ..CycleInput::GOOD
         });
@@ -531,14 +617,10 @@ mod tests {
             ..CycleInput::GOOD
         });
         assert_eq!(supervisor.state(), State::Stopping);
-        // The plan has ended but the joints still move: not done.
-        supervisor.step(&CycleInput {
-            stop_done: true,
-            ..CycleInput::GOOD
-        });
+        // The plan runs, or the joints still move: not done.
+        supervisor.step(&CycleInput::GOOD);
         assert_eq!(supervisor.state(), State::Stopping);
         supervisor.step(&CycleInput {
-            stop_done: true,
             stop_progress: StopProgress::AtRest,
             ..CycleInput::GOOD
         });
@@ -581,20 +663,11 @@ mod tests {
                 ..CycleInput::GOOD
             });
             assert_eq!(out.iter().count(), 0);
-            // Plan ended, still moving; at rest, plan still running: neither is done.
-            let out = supervisor.step(&CycleInput {
-                reaction_done: true,
-                ..CycleInput::GOOD
-            });
-            assert_eq!(out.iter().count(), 0);
-            let out = supervisor.step(&CycleInput {
-                stop_progress: StopProgress::AtRest,
-                ..CycleInput::GOOD
-            });
+            // Still moving (or the plan still running): not done.
+            let out = supervisor.step(&CycleInput::GOOD);
             assert_eq!(out.iter().count(), 0);
             assert_eq!(supervisor.fault_torque(), FaultTorque::Stopping);
             let out = supervisor.step(&CycleInput {
-                reaction_done: true,
                 stop_progress: StopProgress::AtRest,
                 ..CycleInput::GOOD
             });
@@ -616,7 +689,7 @@ mod tests {
         supervisor.step(&CycleInput::GOOD);
         supervisor.output_fault(following);
         let out = supervisor.step(&CycleInput {
-            sensor_fresh: false,
+            sensor_valid: false,
             fault: Some(Fault::SensorStale { misses: 3 }),
             ..CycleInput::GOOD
         });
@@ -673,7 +746,6 @@ mod tests {
         });
         assert_eq!(supervisor.fault_torque(), FaultTorque::Stopping);
         let out = supervisor.step(&CycleInput {
-            reaction_done: true,
             stop_progress: StopProgress::TimedOut(timeout()),
             ..CycleInput::GOOD
         });
@@ -684,7 +756,6 @@ mod tests {
         // The first cause is kept; never "stop at rest" afterwards.
         assert_eq!(supervisor.fault_code(), FAULT_FOLLOWING_ERROR);
         let out = supervisor.step(&CycleInput {
-            reaction_done: true,
             stop_progress: StopProgress::AtRest,
             ..CycleInput::GOOD
         });
@@ -705,7 +776,6 @@ mod tests {
         });
         assert_eq!(supervisor.state(), State::Stopping);
         supervisor.step(&CycleInput {
-            stop_done: true,
             stop_progress: StopProgress::TimedOut(timeout()),
             ..CycleInput::GOOD
         });

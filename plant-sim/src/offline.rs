@@ -199,7 +199,7 @@ pub fn run(
             .trajectory
             .sample(measurement.t.as_secs_f64(), &mut reference);
         fill_input(&mut input, &measurement, &reference, period);
-        controller.step(&input, &mut output);
+        let _ = controller.step(&input, &mut output);
         let q_true_rad = rig.state().q_rad;
         on_cycle(&CycleRecord {
             cycle,

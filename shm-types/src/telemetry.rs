@@ -61,6 +61,12 @@ pub const TELEMETRY_FLAG_STREAMING: u32 = 1 << 2;
 pub const TELEMETRY_FLAG_SENSOR_MISS: u32 = 1 << 3;
 /// Flag bit: this cycle overran its period.
 pub const TELEMETRY_FLAG_OVERRUN: u32 = 1 << 4;
+/// Flag bit: the controller's step was its warm-up (the first sample after a start or a
+/// re-arm seeds its history; the torque is held), `StepStatus::Warmup`.
+pub const TELEMETRY_FLAG_WARMUP: u32 = 1 << 5;
+/// Flag bit: the measured period exceeded the controller's `max_dt`, so the delay estimate
+/// was held for this step, `StepStatus::GapHeld`.
+pub const TELEMETRY_FLAG_GAP_HELD: u32 = 1 << 6;
 
 /// One control cycle as seen by the daemon.
 ///

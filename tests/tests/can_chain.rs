@@ -235,7 +235,7 @@ fn circle_over_can(kind: ControllerKind, chain: &Chain) -> CircleRun {
     // The daemon's monitors as the shipped config arms them (`tdcimd` does the same): the
     // circle must pass them, quantised encoder included.
     if chain.monitors {
-        rt_loop.set_safety(SafetyLimits::from_config(&daemon_config));
+        rt_loop.set_safety(daemon_config.safety_limits());
     }
     let mut can_max_error_rad = [0.0f64; 2];
     let mut n_running = 0u64;

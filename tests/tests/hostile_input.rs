@@ -19,7 +19,7 @@ fn parse(text: &str) {
         Ok(config) => {
             // A config that loads is usable: these never panic either.
             let _ = config.controller_config();
-            let _ = tdcimd::monitors::SafetyLimits::from_config(&config);
+            let _ = config.safety_limits();
         }
         Err(error) => assert!(!error.to_string().is_empty()),
     }

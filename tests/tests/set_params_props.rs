@@ -203,7 +203,7 @@ fn closed_loop_residual(config: &ControllerConfig, joint_idx: usize, inertia_kg_
         input.now = tdcim_control::Nanos(1_000_000 * (k as u64 + 1));
         input.q_rad[0] = q;
         input.qd_rad_s[0] = qd;
-        controller.step(&input, &mut output);
+        let _ = controller.step(&input, &mut output);
         let accel = output.tau_nm[0] / inertia_kg_m2;
         q += qd * dt + 0.5 * accel * dt * dt;
         qd += accel * dt;

@@ -28,7 +28,8 @@ fn cost_ns_per_step(n_joints: usize, n_batches: usize) -> anyhow::Result<(f64, f
                 input.q_rad[joint_idx] = phase.sin() * 0.1;
                 input.qd_rad_s[joint_idx] = phase.cos() * 0.1;
             }
-            std::hint::black_box(controller.step(std::hint::black_box(&input), &mut output));
+            let _ =
+                std::hint::black_box(controller.step(std::hint::black_box(&input), &mut output));
         }
         per_step_ns.push(started.elapsed().as_nanos() as f64 / BATCH as f64);
     }
