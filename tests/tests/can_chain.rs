@@ -23,7 +23,6 @@ use tdcim_plant_sim::offline;
 use tdcim_plant_sim::scenario::Scenario;
 use tdcimd::can_backend::{CanBackend, CanSettings, monitor_channel};
 use tdcimd::config::DaemonConfig;
-use tdcimd::monitors::SafetyLimits;
 use tdcimd::ring::{self, Handover, Reference, ReferenceSlot, SharedStatus};
 use tdcimd::rt_loop::{LoopSettings, RtLoop};
 use tdcimd::scenario::ScenarioTrajectory;
