@@ -2,7 +2,7 @@
 //! with the acceleration estimate, the low-pass on the delay estimate, torque saturation and
 //! anti-windup. `step()` touches only fixed arrays owned by the [`Controller`].
 //!
-//! Notation (see `../shared/paper/TDCIM.md`): `u_tdc = qdd_des + KD e' + KP e`,
+//! Notation (see `docs/paper-tdcim.md`): `u_tdc = qdd_des + KD e' + KP e`,
 //! `Hhat = tau(t-L) - Mbar q''(t-L)`, TDC `tau = Hhat + Mbar u_tdc`, TDCIM
 //! `tau = Hhat + Mbar (u_tdc + eps(t-L))` with `eps(t-L) = u(t-L) - q''(t-L)`.
 //!
