@@ -8,13 +8,12 @@
 //! command takes `--json` for machine-readable output.
 #![forbid(unsafe_code)]
 
-mod channel;
 mod demo;
 mod live;
 mod plot;
 mod telemetry;
 
-use tdcim_client::{exit, generate, input, options, trajfile};
+use tdcim_client::{channel, exit, generate, input, options, trajfile};
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};

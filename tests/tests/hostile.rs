@@ -9,7 +9,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use iceoryx2::prelude::*;
+use tdcim_client::channel::Daemon;
 use tdcim_shm_types::*;
 use tdcim_tests::*;
 
@@ -42,54 +42,24 @@ fn config(dir: &TempDir) -> PathBuf {
     path
 }
 
-/// A minimal control-channel client.
-struct Client {
-    _node: Node<ipc::Service>,
-    client: iceoryx2::port::client::Client<ipc::Service, ClientRequest, (), ClientResponse, ()>,
-    next_id: u32,
-}
+/// The client's own command channel, connected once the daemon serves.
+struct Client(Daemon);
 
 impl Client {
     fn connect(instance: &str, daemon: &ChildGuard) -> Client {
-        set_log_level(LogLevel::Error);
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .unwrap();
-        let name = service_name(instance, CONTROL_SERVICE).unwrap();
-        let name: ServiceName = name.as_str().try_into().unwrap();
-        let mut service = None;
+        let mut connected = None;
         let found = wait_until(Duration::from_secs(20), || {
-            service = node
-                .service_builder(&name)
-                .request_response::<ClientRequest, ClientResponse>()
-                .open()
-                .ok();
-            service.is_some()
+            connected = Daemon::connect(instance, Duration::from_secs(1)).ok();
+            connected.is_some()
         });
         assert!(found, "no control service:\n{}", daemon.stderr());
-        let client = service.unwrap().client_builder().create().unwrap();
-        Client {
-            _node: node,
-            client,
-            next_id: 1,
-        }
+        Client(connected.unwrap())
     }
 
     /// Sends one request and waits (bounded) for its response; resent if unanswered.
     fn request(&mut self, kind: RequestKind) -> ClientResponse {
         for _attempt in 0..10 {
-            self.next_id += 1;
-            let request = ClientRequest::new(kind, self.next_id, 2);
-            let pending = self.client.send_copy(request).unwrap();
-            let mut response = None;
-            wait_until(Duration::from_secs(1), || {
-                if let Ok(Some(sample)) = pending.receive() {
-                    response = Some(*sample.payload());
-                }
-                response.is_some()
-            });
-            if let Some(response) = response {
+            if let Ok(response) = self.0.call(ClientRequest::new(kind, 0, 2)) {
                 return response;
             }
         }
