@@ -526,7 +526,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     let rt_status = Arc::clone(&status);
     let rt_config = config.clone();
     let safety_limits = config.safety_limits();
-    let recorder_settings = config.recorder.enabled.then(|| {
+    let mut recorder_settings = config.recorder.enabled.then(|| {
         RecorderSettings::new(
             &config.recorder,
             config.cycle.rate_hz,
@@ -534,9 +534,15 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
             RecorderSettings::run_prefix(),
         )
     });
-    // Outputs that cannot be written are refused now, before any thread or motion.
-    if let Some(recorder) = &recorder_settings {
-        recorder.probe().map_err(anyhow::Error::msg)?;
+    // Outputs that cannot be written are refused now, before any thread or motion. A user who may not write the system directory records to its own state directory (when
+    // recorder.dir is not set), and is told where.
+    if let Some(recorder) = &mut recorder_settings {
+        let state_dir = tdcimd::recorder::user_state_dir(
+            std::env::var("XDG_STATE_HOME").ok().as_deref(),
+            std::env::var("HOME").ok().as_deref(),
+        );
+        let line = recorder.choose_dir(state_dir).map_err(anyhow::Error::msg)?;
+        info!("{line}");
     }
     let telemetry_csv = match &cli.telemetry_csv {
         Some(path) => Some(CsvOutput::create(path, &joint_names)?),

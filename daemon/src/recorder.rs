@@ -42,6 +42,9 @@ use crate::ring::{SharedStatus, TelemetryRecord};
 pub struct RecorderSettings {
     /// Directory of the files.
     pub dir: PathBuf,
+    /// `dir` was configured (`recorder.dir`): used or refused, never replaced by
+    /// [`RecorderSettings::choose_dir`].
+    pub dir_configured: bool,
     /// File name prefix (unique per daemon run: start time and pid).
     pub prefix: String,
     /// Cycles kept before a trigger.
@@ -54,6 +57,17 @@ pub struct RecorderSettings {
     pub joint_names: Vec<String>,
 }
 
+/// The user's recordings directory: `$XDG_STATE_HOME/tdcim/recordings` (an absolute path),
+/// else `$HOME/.local/state/tdcim/recordings`, as the XDG base directory rules say.
+pub fn user_state_dir(xdg_state_home: Option<&str>, home: Option<&str>) -> Option<PathBuf> {
+    let base = match (xdg_state_home, home) {
+        (Some(state), _) if state.starts_with('/') => PathBuf::from(state),
+        (_, Some(home)) if home.starts_with('/') => Path::new(home).join(".local/state"),
+        _ => return None,
+    };
+    Some(base.join("tdcim/recordings"))
+}
+
 impl RecorderSettings {
     /// From the `[recorder]` section at `rate_hz`.
     pub fn new(
@@ -64,7 +78,11 @@ impl RecorderSettings {
     ) -> RecorderSettings {
         let rate = f64::from(rate_hz.max(1));
         RecorderSettings {
-            dir: section.dir.clone(),
+            dir: section
+                .dir
+                .clone()
+                .unwrap_or_else(|| PathBuf::from(crate::safety_config::DEFAULT_RECORDER_DIR)),
+            dir_configured: section.dir.is_some(),
             prefix,
             window_cycles: ((section.window_s * rate).ceil() as usize).max(1),
             post_cycles: (section.post_s * rate).ceil() as usize,
@@ -111,6 +129,32 @@ impl RecorderSettings {
         let removed = std::fs::remove_file(&probe);
         written.map_err(|error| refuse("cannot write a file in it", error))?;
         removed.map_err(|error| refuse("cannot remove a file in it", error))
+    }
+
+    /// Settles the directory before any thread starts: `dir` if this user may write there;
+    /// else, when `dir` was not configured, the user's state directory `state_dir` (see
+    /// [`user_state_dir`]). Returns the line the daemon logs at start, naming where.
+    pub fn choose_dir(&mut self, state_dir: Option<PathBuf>) -> Result<String, String> {
+        let refused = match self.probe() {
+            Ok(()) => return Ok(format!("flight recorder: {}", self.dir.display())),
+            Err(error) if self.dir_configured => return Err(error),
+            Err(error) => error,
+        };
+        let Some(state_dir) = state_dir else {
+            return Err(format!(
+                "{refused}; no user state directory to fall back to (set XDG_STATE_HOME or HOME, \
+                 or recorder.dir)"
+            ));
+        };
+        let system_dir = std::mem::replace(&mut self.dir, state_dir);
+        match self.probe() {
+            Ok(()) => Ok(format!(
+                "flight recorder: {} ({} is not writable for this user)",
+                self.dir.display(),
+                system_dir.display()
+            )),
+            Err(error) => Err(format!("{refused}; and {error}")),
+        }
     }
 
     /// The file of a dump requested at `cycle`.
@@ -473,6 +517,7 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let settings = RecorderSettings {
             dir: dir.clone(),
+            dir_configured: true,
             prefix: "t".into(),
             window_cycles: 10,
             post_cycles: 5,
@@ -520,6 +565,7 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let settings = RecorderSettings {
             dir: dir.clone(),
+            dir_configured: true,
             prefix: "t".into(),
             window_cycles: 10,
             post_cycles: 0,
@@ -554,6 +600,7 @@ mod tests {
     fn the_probe_names_the_directory_and_the_os_error() {
         let settings = RecorderSettings {
             dir: PathBuf::from("/proc/tdcimd-recordings"),
+            dir_configured: true,
             prefix: "t".into(),
             window_cycles: 1,
             post_cycles: 0,
@@ -565,5 +612,57 @@ mod tests {
             error.starts_with("recorder.dir /proc/tdcimd-recordings: cannot create it: "),
             "{error}"
         );
+    }
+
+    #[test]
+    fn an_unwritable_default_directory_falls_back_to_the_users_state_directory() {
+        assert_eq!(
+            user_state_dir(Some("/xdg/state"), Some("/home/u")),
+            Some(PathBuf::from("/xdg/state/tdcim/recordings"))
+        );
+        // A relative XDG_STATE_HOME is ignored, as the XDG rules say.
+        assert_eq!(
+            user_state_dir(Some("state"), Some("/home/u")),
+            Some(PathBuf::from("/home/u/.local/state/tdcim/recordings"))
+        );
+        assert_eq!(user_state_dir(None, None), None);
+        let base = std::env::temp_dir().join(format!("tdcim-rec-fallback-{}", std::process::id()));
+        let fallback = base.join("state/tdcim/recordings");
+        let section = crate::safety_config::RecorderSection::default();
+        let mut settings = RecorderSettings::new(&section, 1000, vec!["a".into()], "t".into());
+        assert!(!settings.dir_configured);
+        // As a user who may not write the system directory (here: under /proc).
+        settings.dir = PathBuf::from("/proc/tdcimd-recordings");
+        let line = settings.choose_dir(Some(fallback.clone())).unwrap();
+        assert_eq!(
+            line,
+            format!(
+                "flight recorder: {} (/proc/tdcimd-recordings is not writable for this user)",
+                fallback.display()
+            )
+        );
+        assert_eq!(settings.dir, fallback);
+        assert!(fallback.is_dir());
+        // Nowhere to go: both reasons.
+        settings.dir = PathBuf::from("/proc/tdcimd-recordings");
+        let error = settings
+            .choose_dir(Some(PathBuf::from("/proc/tdcimd-state")))
+            .unwrap_err();
+        assert!(
+            error.starts_with("recorder.dir /proc/tdcimd-recordings: cannot create it: ")
+                && error.contains("; and recorder.dir /proc/tdcimd-state: cannot create it: "),
+            "{error}"
+        );
+        // A configured directory is used or refused, never replaced.
+        let mut configured = settings.clone();
+        configured.dir = PathBuf::from("/proc/tdcimd-recordings");
+        configured.dir_configured = true;
+        let error = configured.choose_dir(Some(fallback.clone())).unwrap_err();
+        assert!(
+            error.starts_with("recorder.dir /proc/tdcimd-recordings: "),
+            "{error}"
+        );
+        assert_eq!(configured.dir, PathBuf::from("/proc/tdcimd-recordings"));
+        std::fs::remove_dir_all(&base).unwrap();
     }
 }

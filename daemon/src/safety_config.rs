@@ -271,9 +271,12 @@ pub struct RecorderSection {
     /// Record at all.
     #[serde(default = "default_true")]
     pub enabled: bool,
-    /// Directory of the files (created when needed).
-    #[serde(default = "default_recorder_dir")]
-    pub dir: PathBuf,
+    /// Directory of the files (created when needed). Absent: [`DEFAULT_RECORDER_DIR`] when
+    /// this user may write there, else the user's state directory
+    /// (`$XDG_STATE_HOME/tdcim/recordings`, by default `~/.local/state/tdcim/recordings`);
+    /// a directory given here is used or refused, never replaced.
+    #[serde(default)]
+    pub dir: Option<PathBuf>,
     /// Seconds of telemetry kept before a trigger (0.01..=60).
     #[serde(default = "default_window_s")]
     pub window_s: f64,
@@ -284,9 +287,6 @@ pub struct RecorderSection {
     pub post_s: f64,
 }
 
-fn default_recorder_dir() -> PathBuf {
-    PathBuf::from(DEFAULT_RECORDER_DIR)
-}
 fn default_window_s() -> f64 {
     5.0
 }
@@ -298,7 +298,7 @@ impl Default for RecorderSection {
     fn default() -> Self {
         RecorderSection {
             enabled: true,
-            dir: default_recorder_dir(),
+            dir: None,
             window_s: default_window_s(),
             post_s: default_post_s(),
         }
@@ -320,7 +320,11 @@ impl RecorderSection {
                 format!("{} is invalid, expected 0..=10", self.post_s),
             );
         }
-        if self.dir.as_os_str().is_empty() {
+        if self
+            .dir
+            .as_ref()
+            .is_some_and(|dir| dir.as_os_str().is_empty())
+        {
             return fail("recorder.dir", "empty, expected a directory".into());
         }
         Ok(())

@@ -126,3 +126,55 @@ fn check_config_refuses_mbar_beyond_the_inertia_range() {
          against the plant's inertia (docs/safety.md)"
     );
 }
+
+/// A user who may not write `/var/lib/tdcim/recordings` (a developer running tdcimd by hand,
+/// here `nobody`) gets its flight recordings in `~/.local/state/tdcim/recordings`, and the
+/// start line says where; before, the daemon refused to start.
+#[test]
+fn a_non_root_user_records_to_its_state_directory_and_is_told_where() {
+    use std::io::{BufRead, BufReader};
+    if !nix::unistd::geteuid().is_root() {
+        eprintln!("skipped: needs root to become nobody (setpriv)");
+        return;
+    }
+    let home = TempDir::new("xdghome");
+    std::fs::set_permissions(
+        home.path(),
+        std::os::unix::fs::PermissionsExt::from_mode(0o777),
+    )
+    .unwrap();
+    let config = workspace_root().join("daemon/config/paper-scara.toml");
+    let mut daemon = Command::new("setpriv")
+        .args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+        .arg(bin_dir().join("tdcimd"))
+        .arg("--config")
+        .arg(&config)
+        .args(["--instance", &format!("xdg{}", std::process::id())])
+        .env("HOME", home.path())
+        .env_remove("XDG_STATE_HOME")
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = BufReader::new(daemon.stdout.take().unwrap());
+    let line = stdout
+        .lines()
+        .map_while(Result::ok)
+        .find(|line| line.contains("flight recorder:") || line.contains("ERROR"));
+    let _ = nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(daemon.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    );
+    daemon.wait().unwrap();
+    let line = line.expect("a start line about the flight recorder");
+    let expected_dir = home.path().join(".local/state/tdcim/recordings");
+    assert!(
+        line.ends_with(&format!(
+            "flight recorder: {} (/var/lib/tdcim/recordings is not writable for this user)",
+            expected_dir.display()
+        )),
+        "{line}"
+    );
+    assert!(expected_dir.is_dir());
+}
