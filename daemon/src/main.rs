@@ -534,7 +534,8 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
             RecorderSettings::run_prefix(),
         )
     });
-    // Outputs that cannot be written are refused now, before any thread or motion. A user who may not write the system directory records to its own state directory (when
+    // Outputs that cannot be written are refused now, before any thread or motion. A user who
+    // may not write the system directory records to its own state directory (when
     // recorder.dir is not set), and is told where.
     if let Some(recorder) = &mut recorder_settings {
         let state_dir = tdcimd::recorder::user_state_dir(

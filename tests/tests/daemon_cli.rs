@@ -153,20 +153,30 @@ fn a_non_root_user_records_to_its_state_directory_and_is_told_where() {
         .env("HOME", home.path())
         .env_remove("XDG_STATE_HOME")
         .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let stdout = BufReader::new(daemon.stdout.take().unwrap());
-    let line = stdout
-        .lines()
-        .map_while(Result::ok)
-        .find(|line| line.contains("flight recorder:") || line.contains("ERROR"));
+    // The log (stderr) is read in its own thread to its end, so the daemon never blocks on a
+    // full pipe; the test waits for the line (60 s only bound a failure).
+    let stderr = BufReader::new(daemon.stderr.take().unwrap());
+    let (line_tx, line_rx) = std::sync::mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        for line in stderr.lines().map_while(Result::ok) {
+            if line.contains("flight recorder:") || line.contains("ERROR") {
+                let _ = line_tx.send(line);
+            }
+        }
+    });
+    let line = line_rx
+        .recv_timeout(std::time::Duration::from_secs(60))
+        .ok();
     let _ = nix::sys::signal::kill(
         nix::unistd::Pid::from_raw(daemon.id() as i32),
         nix::sys::signal::Signal::SIGTERM,
     );
     daemon.wait().unwrap();
+    reader.join().unwrap();
     let line = line.expect("a start line about the flight recorder");
     let expected_dir = home.path().join(".local/state/tdcim/recordings");
     assert!(
