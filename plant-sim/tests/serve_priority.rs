@@ -22,15 +22,20 @@ fn serve(args: &[&str], wrapper: &[&str]) -> (Child, std::io::Lines<BufReader<Ch
     );
     let mut command = match wrapper.split_first() {
         Some((program, rest)) => {
+            // Another user may not reach this checkout (a clone under a 0700 directory): it
+            // runs copies in a directory anyone can read.
+            let (plant_sim, scenario) = world_readable_copies(&scenario);
             let mut command = Command::new(program);
-            command.args(rest).arg(PLANT_SIM);
+            command.args(rest).arg(plant_sim).arg("serve").arg(scenario);
             command
         }
-        None => Command::new(PLANT_SIM),
+        None => {
+            let mut command = Command::new(PLANT_SIM);
+            command.arg("serve").arg(&scenario);
+            command
+        }
     };
     let mut child = command
-        .arg("serve")
-        .arg(&scenario)
         .args(["--instance", &instance])
         .args(args)
         .stdin(Stdio::null())
@@ -40,6 +45,21 @@ fn serve(args: &[&str], wrapper: &[&str]) -> (Child, std::io::Lines<BufReader<Ch
         .unwrap();
     let lines = BufReader::new(child.stderr.take().unwrap()).lines();
     (child, lines)
+}
+
+/// The plant binary and `scenario`, copied into a fresh 0755 directory under the system's
+/// temporary directory (sticky, world-writable), so that any user may run them.
+fn world_readable_copies(scenario: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = std::env::temp_dir().join(format!("tdcim-serve-priority-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let plant_sim = dir.join("tdcim-plant-sim");
+    std::fs::copy(PLANT_SIM, &plant_sim).unwrap();
+    let scenario_copy = dir.join("scenario.toml");
+    std::fs::copy(scenario, &scenario_copy).unwrap();
+    std::fs::set_permissions(&scenario_copy, std::fs::Permissions::from_mode(0o644)).unwrap();
+    (plant_sim, scenario_copy)
 }
 
 /// (policy, rt_priority) of the process's main thread: fields 41 and 40 of its stat line.
@@ -146,6 +166,8 @@ fn a_user_without_real_time_rights_gets_one_warning_and_normal_priority() {
     assert_eq!(seen.len(), 2, "one warning, then the start line: {seen:?}");
     assert_eq!(scheduling(child.id()), (SCHED_OTHER, 0));
     stop(child);
+    let copies = std::env::temp_dir().join(format!("tdcim-serve-priority-{}", std::process::id()));
+    std::fs::remove_dir_all(copies).unwrap();
 }
 
 #[test]

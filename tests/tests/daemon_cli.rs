@@ -143,10 +143,23 @@ fn a_non_root_user_records_to_its_state_directory_and_is_told_where() {
         std::os::unix::fs::PermissionsExt::from_mode(0o777),
     )
     .unwrap();
-    let config = workspace_root().join("daemon/config/paper-scara.toml");
+    // nobody may not reach this checkout (a clone under a 0700 directory): it runs copies
+    // from the 0777 home.
+    let config = home.path().join("tdcimd.toml");
+    std::fs::copy(
+        workspace_root().join("daemon/config/paper-scara.toml"),
+        &config,
+    )
+    .unwrap();
+    let tdcimd = home.path().join("tdcimd");
+    std::fs::copy(bin_dir().join("tdcimd"), &tdcimd).unwrap();
+    for path in [&config, &tdcimd] {
+        std::fs::set_permissions(path, std::os::unix::fs::PermissionsExt::from_mode(0o755))
+            .unwrap();
+    }
     let mut daemon = Command::new("setpriv")
         .args(["--reuid=65534", "--regid=65534", "--clear-groups"])
-        .arg(bin_dir().join("tdcimd"))
+        .arg(&tdcimd)
         .arg("--config")
         .arg(&config)
         .args(["--instance", &format!("xdg{}", std::process::id())])
