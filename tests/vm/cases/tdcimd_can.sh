@@ -90,7 +90,10 @@ can_start_once() {
     can_log=$can_dir/candump.log
     log=$can_log # for the suite's expect_frames / n_lines
     daemon_log=$can_dir/tdcimd.log
-    stdbuf -oL candump -L "$iface" >"$can_log" &
+    # A 32 MiB receive buffer: in lockstep on an idle host the bus runs faster than candump
+    # writes its log, and with the default buffer the kernel dropped frames (87.6 % of the
+    # circle's records matched; the telemetry itself was exact).
+    stdbuf -oL candump -L -r 33554432 "$iface" >"$can_log" &
     can_dump_pid=$!
     sleep 0.3
     # Not under chrt: with the drives at SCHED_FIFO (70 or 90) the VM hung after the first
