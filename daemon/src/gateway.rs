@@ -17,7 +17,8 @@ use tdcim_shm_types::*;
 
 use crate::csv_output::CsvOutput;
 use crate::ring::{
-    GatewayEnds, Handover, Reference, ReferenceSlot, RtCommand, SharedStatus, TelemetryRecord,
+    GatewayEnds, Handover, HandoverOutcome, HandoverRefusal, Reference, ReferenceSlot, RtCommand,
+    SharedStatus, TelemetryRecord,
 };
 use crate::supervisor::{Request, State};
 use crate::upload::{CommitBase, Upload};
@@ -172,6 +173,8 @@ pub fn run(
             None => None,
         },
         dump_path: None,
+        last_ticket: 0,
+        backlog: Vec::new(),
     };
     for slot in ends.idle_slots.iter_mut() {
         server_state.upload.prepare_slot(slot);
@@ -181,7 +184,10 @@ pub fn run(
     let _ = serving.send(());
     loop {
         let mut n_moved = 0;
-        while let Ok(record) = ends.telemetry.pop() {
+        // Records taken off the ring while a request waited for the RT thread come first.
+        let mut backlog = std::mem::take(&mut server_state.backlog);
+        let from_ring = core::iter::from_fn(|| ends.telemetry.pop().ok());
+        for record in backlog.drain(..).chain(from_ring) {
             server_state.last = record.frame;
             if telemetry.send_copy(record.frame).is_err() {
                 status.gateway_drops.fetch_add(1, Ordering::Relaxed);
@@ -192,6 +198,7 @@ pub fn run(
             server_state.observe(&record);
             n_moved += 1;
         }
+        server_state.backlog = backlog;
         if let Some(recorder) = server_state.recorder.as_mut() {
             recorder.poll();
         }
@@ -463,7 +470,22 @@ struct ServerState {
     recorder: Option<recorder::FlightRecorder>,
     /// The file of the Dump being answered.
     dump_path: Option<String>,
+    /// The last [`crate::ring::HandoverAnswer`] ticket handed out.
+    last_ticket: u32,
+    /// Telemetry records taken off the ring while a request waited for the RT thread, to be
+    /// forwarded next (in order).
+    backlog: Vec<TelemetryRecord>,
 }
+
+/// How long a commit waits for the RT thread to take or refuse its queue or splice hand-over.
+/// The RT thread looks at its slots at the start of every cycle, so a few periods; at least
+/// 100 ms (a busy machine), at most 2 s (a slow rate; the client waits 10 s for any answer).
+fn handover_answer_wait(period_s: f64) -> Duration {
+    Duration::from_secs_f64((20.0 * period_s).clamp(0.1, 2.0))
+}
+
+/// Polling step of that wait.
+const HANDOVER_ANSWER_POLL: Duration = Duration::from_micros(50);
 
 /// Largest distance between a committed trajectory's first point and the held setpoint at
 /// Start, rad (the commit made them equal; anything more means the arm moved since).
@@ -691,7 +713,7 @@ impl ServerState {
             RequestKind::UploadBegin => self.upload.begin(client, request, self.n_joints),
             RequestKind::UploadChunk => self.upload.chunk(client, request, self.n_joints),
             RequestKind::UploadCommit => {
-                let message = self.commit(request, client, ends, state)?;
+                let message = self.commit(request, client, ends, status, state)?;
                 Ok(format!(
                     "{message} (points checksum {:016x})",
                     self.upload.last_checksum()
@@ -799,6 +821,77 @@ impl ServerState {
         Ok(())
     }
 
+    /// A fresh ticket, armed in `status` (before its slot is pushed).
+    fn arm_ticket(&mut self, status: &SharedStatus) -> u32 {
+        self.last_ticket = self.last_ticket.wrapping_add(1).max(1);
+        status.handover_answer.arm(self.last_ticket);
+        self.last_ticket
+    }
+
+    /// Waits until the RT thread took or refused the hand-over of `ticket`; past
+    /// [`handover_answer_wait`] (or when the loop has ended) withdraws it. Meanwhile it keeps
+    /// the telemetry ring from filling: in lockstep the RT thread waits for room there and
+    /// would never reach the slot.
+    fn await_handover(
+        &mut self,
+        ticket: u32,
+        ends: &mut GatewayEnds,
+        status: &SharedStatus,
+    ) -> HandoverOutcome {
+        let give_up = std::time::Instant::now() + handover_answer_wait(self.period_s);
+        loop {
+            let outcome = status.handover_answer.outcome(ticket);
+            if outcome != HandoverOutcome::Pending {
+                return outcome;
+            }
+            if status.loop_ended.load(Ordering::Acquire) || std::time::Instant::now() >= give_up {
+                return status.handover_answer.withdraw(ticket);
+            }
+            while let Ok(record) = ends.telemetry.pop() {
+                self.backlog.push(record);
+            }
+            std::thread::sleep(HANDOVER_ANSWER_POLL);
+        }
+    }
+
+    /// The client's answer to a queue or splice hand-over, from what the RT thread did.
+    fn handover_answer(
+        &self,
+        outcome: HandoverOutcome,
+        what: &str,
+        base_id: u32,
+        accepted: String,
+    ) -> Result<String, (u32, String)> {
+        let refused = |reason: String| {
+            Err((
+                REJECT_INVALID_STATE,
+                format!("{what}: {reason}; nothing changed, commit it again"),
+            ))
+        };
+        match outcome {
+            HandoverOutcome::Taken => Ok(accepted),
+            HandoverOutcome::Refused(HandoverRefusal::JunctionPassed { clock_t_s }) => {
+                refused(format!(
+                    "the junction had passed when the RT thread got it (trajectory {base_id} was \
+                     at t = {clock_t_s:.3} s; a larger trajectory.splice_lead_s leaves more time)"
+                ))
+            }
+            HandoverOutcome::Refused(HandoverRefusal::BaseNotRunning) => {
+                refused(format!("trajectory {base_id} no longer runs"))
+            }
+            HandoverOutcome::Refused(HandoverRefusal::StartMismatch) => refused(format!(
+                "trajectory {base_id} had ended and it does not begin where the loop holds"
+            )),
+            HandoverOutcome::Withdrawn | HandoverOutcome::Pending => Err((
+                REJECT_BUSY,
+                format!(
+                    "{what}: the RT thread did not take it within {} ms; nothing changed, retry",
+                    handover_answer_wait(self.period_s).as_millis()
+                ),
+            )),
+        }
+    }
+
     fn mirror(&self, id: u32) -> Option<&JointSpline> {
         self.mirrors
             .iter()
@@ -813,6 +906,7 @@ impl ServerState {
         request: &ClientRequest,
         client: u128,
         ends: &mut GatewayEnds,
+        status: &SharedStatus,
         state: u32,
     ) -> Result<String, (u32, String)> {
         let flags = request.flags;
@@ -876,15 +970,23 @@ impl ServerState {
                         CommitBase::Splice(&current, timing),
                         &mut ends.idle_slots,
                     )?;
+                    let ticket = self.arm_ticket(status);
                     let handover = Handover::Splice {
                         base_id,
                         at_t_s: timing.at_t_s,
+                        ticket,
                     };
                     self.hand_over(slot, handover, ends)?;
-                    Ok(format!(
-                        "trajectory {id} spliced onto {base_id} at its t = {:.3} s",
-                        timing.at_t_s
-                    ))
+                    let outcome = self.await_handover(ticket, ends, status);
+                    self.handover_answer(
+                        outcome,
+                        &format!("trajectory {id} not spliced onto {base_id}"),
+                        base_id,
+                        format!(
+                            "trajectory {id} spliced onto {base_id} at its t = {:.3} s",
+                            timing.at_t_s
+                        ),
+                    )
                 } else {
                     let end = current.end_state();
                     let slot = self.upload.commit(
@@ -894,11 +996,19 @@ impl ServerState {
                         &mut ends.idle_slots,
                     )?;
                     if queue {
-                        self.hand_over(slot, Handover::Queue { base_id }, ends)?;
-                        Ok(format!(
-                            "trajectory {id} queued: starts when {base_id} ends at its t = {:.3} s",
-                            current.end_t_s()
-                        ))
+                        let ticket = self.arm_ticket(status);
+                        self.hand_over(slot, Handover::Queue { base_id, ticket }, ends)?;
+                        let outcome = self.await_handover(ticket, ends, status);
+                        self.handover_answer(
+                            outcome,
+                            &format!("trajectory {id} not queued after {base_id}"),
+                            base_id,
+                            format!(
+                                "trajectory {id} queued: starts when {base_id} ends at its t = \
+                                 {:.3} s",
+                                current.end_t_s()
+                            ),
+                        )
                     } else {
                         self.upload.keep_committed(slot, &mut ends.idle_slots);
                         Ok(format!(

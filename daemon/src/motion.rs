@@ -12,7 +12,7 @@ use tdcim_control::trajectory::ReferenceSample;
 use tdcim_control::{MAX_JOINTS, Nanos};
 
 use crate::monitors::{RestMonitor, SafetyLimits, StopProgress};
-use crate::ring::{Event, Handover, Reference, ReferenceSlot};
+use crate::ring::{Event, Handover, HandoverRefusal, Reference, ReferenceSlot};
 use crate::stream::{StreamBuffer, StreamPoint, StreamStatus};
 use crate::supervisor::{FaultTorque, Reason, Request, State, Transition};
 
@@ -268,25 +268,13 @@ impl Motion {
         out.emit(MotionEvent::HandoverDropped(trajectory_id));
     }
 
-    /// A trajectory slot from the gateway; returns Start when a queued trajectory starts at
-    /// once (the one it follows has ended already and it begins where the loop holds).
-    pub fn take_slot(
-        &mut self,
-        state: State,
-        slot: Box<ReferenceSlot>,
-        out: &mut impl Outbox,
-    ) -> Option<Request> {
+    /// Whether [`Motion::take_slot`] would take `slot` in `state` (a `Start` slot always).
+    pub fn judge(&self, state: State, slot: &ReferenceSlot) -> Result<(), HandoverRefusal> {
         let running = state == State::Running && !self.streaming && !self.stream_starting;
         match slot.handover {
-            Handover::Start => {
-                if let Some(old) = self.next.replace(slot) {
-                    out.give_back(old);
-                }
-            }
-            Handover::Queue { base_id } if running && self.active.trajectory_id == base_id => {
-                if let Some(old) = self.queued.replace(slot) {
-                    Self::drop_slot(old, out);
-                }
+            Handover::Start => Ok(()),
+            Handover::Queue { base_id, .. } if running && self.active.trajectory_id == base_id => {
+                Ok(())
             }
             Handover::Queue { .. } if state == State::Ready && !self.stream_starting => {
                 let mut first = ReferenceSample::ZERO;
@@ -297,25 +285,74 @@ impl Motion {
                     (first.q_rad[joint] - self.hold.q_rad[joint]).abs()
                         <= self.settings.queue_match_rad
                 });
-                if !matches {
-                    Self::drop_slot(slot, out);
-                    return None;
+                if matches {
+                    Ok(())
+                } else {
+                    Err(HandoverRefusal::StartMismatch)
                 }
+            }
+            Handover::Splice {
+                base_id, at_t_s, ..
+            } if running && self.active.trajectory_id == base_id => {
+                if at_t_s > self.trajectory_time_s {
+                    Ok(())
+                } else {
+                    Err(HandoverRefusal::JunctionPassed {
+                        clock_t_s: self.trajectory_time_s,
+                    })
+                }
+            }
+            Handover::Queue { .. } | Handover::Splice { .. } => {
+                Err(HandoverRefusal::BaseNotRunning)
+            }
+        }
+    }
+
+    /// A trajectory slot from the gateway; returns Start when a queued trajectory starts at
+    /// once (the one it follows has ended already and it begins where the loop holds).
+    ///
+    /// `confirm` gets the decision ([`Motion::judge`]) before anything changes; when it
+    /// returns false (the client's answer was withdrawn) the slot goes back untouched.
+    pub fn take_slot(
+        &mut self,
+        state: State,
+        slot: Box<ReferenceSlot>,
+        confirm: impl FnOnce(u32, Result<(), HandoverRefusal>) -> bool,
+        out: &mut impl Outbox,
+    ) -> Option<Request> {
+        let verdict = self.judge(state, &slot);
+        let ticket = slot.handover.ticket();
+        if ticket != 0 && !confirm(ticket, verdict) {
+            out.give_back(slot);
+            return None;
+        }
+        if verdict.is_err() {
+            Self::drop_slot(slot, out);
+            return None;
+        }
+        match slot.handover {
+            Handover::Start => {
+                if let Some(old) = self.next.replace(slot) {
+                    out.give_back(old);
+                }
+            }
+            Handover::Queue { .. } if state == State::Ready => {
                 if let Some(old) = self.next.replace(slot) {
                     out.give_back(old);
                 }
                 return Some(Request::Start);
             }
-            Handover::Splice { base_id, at_t_s }
-                if running
-                    && self.active.trajectory_id == base_id
-                    && at_t_s > self.trajectory_time_s =>
-            {
+            Handover::Queue { .. } => {
+                // A newer queue entry replaces the older one (whose client was answered).
+                if let Some(old) = self.queued.replace(slot) {
+                    Self::drop_slot(old, out);
+                }
+            }
+            Handover::Splice { .. } => {
                 if let Some(old) = self.splice.replace(slot) {
                     Self::drop_slot(old, out);
                 }
             }
-            _ => Self::drop_slot(slot, out),
         }
         None
     }

@@ -161,6 +161,8 @@ pub enum Handover {
     Queue {
         /// The trajectory it follows.
         base_id: u32,
+        /// The [`HandoverAnswer`] ticket the gateway waits on (0: nobody waits).
+        ticket: u32,
     },
     /// Takes over from the active trajectory `base_id` when its clock reaches `at_t_s`.
     Splice {
@@ -168,7 +170,149 @@ pub enum Handover {
         base_id: u32,
         /// Junction, in the base trajectory's time (s).
         at_t_s: f64,
+        /// The [`HandoverAnswer`] ticket the gateway waits on (0: nobody waits).
+        ticket: u32,
     },
+}
+
+impl Handover {
+    /// The ticket a client's answer waits on (0: none).
+    pub const fn ticket(self) -> u32 {
+        match self {
+            Handover::Start => 0,
+            Handover::Queue { ticket, .. } | Handover::Splice { ticket, .. } => ticket,
+        }
+    }
+}
+
+/// Why the RT thread did not take a queue or splice hand-over (the running motion is
+/// untouched).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum HandoverRefusal {
+    /// The trajectory it follows or splices onto is not the one running any more (it ended,
+    /// was stopped or replaced, or a stream runs).
+    BaseNotRunning,
+    /// The junction had passed when the RT thread got it: its clock was at `clock_t_s`.
+    JunctionPassed {
+        /// The RT thread's trajectory clock at the decision, s.
+        clock_t_s: f64,
+    },
+    /// The base had ended, and the queued trajectory does not begin where the loop holds.
+    StartMismatch,
+}
+
+/// What became of the hand-over the gateway waits on: one cell, written by whoever decides
+/// first. The gateway arms it with a ticket before it pushes the slot; the RT thread decides
+/// (take or refuse) with one compare-and-swap before it touches its motion; a gateway that
+/// waited too long withdraws the ticket with the same compare-and-swap, and then the RT thread
+/// gives the slot back untouched. So the client's answer is always what the RT thread did.
+///
+/// Lock-free and allocation-free: a `u64` holding the ticket (high half) and its state (low
+/// half), plus the RT thread's trajectory clock for a refused splice.
+pub struct HandoverAnswer {
+    cell: AtomicU64,
+    clock_t_s_bits: AtomicU64,
+}
+
+/// The state of one ticket in [`HandoverAnswer`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum HandoverOutcome {
+    /// Nobody decided yet.
+    Pending,
+    /// The RT thread took it.
+    Taken,
+    /// The RT thread refused it.
+    Refused(HandoverRefusal),
+    /// The gateway withdrew it before the RT thread decided.
+    Withdrawn,
+}
+
+const ANSWER_PENDING: u64 = 1;
+const ANSWER_TAKEN: u64 = 2;
+const ANSWER_BASE_NOT_RUNNING: u64 = 3;
+const ANSWER_JUNCTION_PASSED: u64 = 4;
+const ANSWER_START_MISMATCH: u64 = 5;
+const ANSWER_WITHDRAWN: u64 = 6;
+
+impl HandoverAnswer {
+    /// No ticket.
+    pub const fn new() -> HandoverAnswer {
+        HandoverAnswer {
+            cell: AtomicU64::new(0),
+            clock_t_s_bits: AtomicU64::new(0),
+        }
+    }
+
+    const fn word(ticket: u32, state: u64) -> u64 {
+        ((ticket as u64) << 32) | state
+    }
+
+    /// Gateway: `ticket` is pending (before its slot is pushed).
+    pub fn arm(&self, ticket: u32) {
+        self.cell
+            .store(Self::word(ticket, ANSWER_PENDING), Ordering::Release);
+    }
+
+    /// RT thread: decides `ticket` (`Ok`: taken). False when the gateway withdrew it first
+    /// (or it is not the armed ticket): then the slot goes back untouched.
+    pub fn decide(&self, ticket: u32, verdict: Result<(), HandoverRefusal>) -> bool {
+        let state = match verdict {
+            Ok(()) => ANSWER_TAKEN,
+            Err(HandoverRefusal::BaseNotRunning) => ANSWER_BASE_NOT_RUNNING,
+            Err(HandoverRefusal::JunctionPassed { clock_t_s }) => {
+                self.clock_t_s_bits
+                    .store(clock_t_s.to_bits(), Ordering::Relaxed);
+                ANSWER_JUNCTION_PASSED
+            }
+            Err(HandoverRefusal::StartMismatch) => ANSWER_START_MISMATCH,
+        };
+        self.cell
+            .compare_exchange(
+                Self::word(ticket, ANSWER_PENDING),
+                Self::word(ticket, state),
+                Ordering::AcqRel,
+                Ordering::Acquire,
+            )
+            .is_ok()
+    }
+
+    /// Gateway: withdraws `ticket` if the RT thread has not decided it; returns the outcome
+    /// that stands (`Withdrawn`, or the RT thread's decision).
+    pub fn withdraw(&self, ticket: u32) -> HandoverOutcome {
+        match self.cell.compare_exchange(
+            Self::word(ticket, ANSWER_PENDING),
+            Self::word(ticket, ANSWER_WITHDRAWN),
+            Ordering::AcqRel,
+            Ordering::Acquire,
+        ) {
+            Ok(_) => HandoverOutcome::Withdrawn,
+            Err(_) => self.outcome(ticket),
+        }
+    }
+
+    /// The state of `ticket` (`Withdrawn` also for a ticket that is not the armed one).
+    pub fn outcome(&self, ticket: u32) -> HandoverOutcome {
+        let word = self.cell.load(Ordering::Acquire);
+        if (word >> 32) as u32 != ticket {
+            return HandoverOutcome::Withdrawn;
+        }
+        match word & 0xffff_ffff {
+            ANSWER_PENDING => HandoverOutcome::Pending,
+            ANSWER_TAKEN => HandoverOutcome::Taken,
+            ANSWER_BASE_NOT_RUNNING => HandoverOutcome::Refused(HandoverRefusal::BaseNotRunning),
+            ANSWER_JUNCTION_PASSED => HandoverOutcome::Refused(HandoverRefusal::JunctionPassed {
+                clock_t_s: f64::from_bits(self.clock_t_s_bits.load(Ordering::Relaxed)),
+            }),
+            ANSWER_START_MISMATCH => HandoverOutcome::Refused(HandoverRefusal::StartMismatch),
+            _ => HandoverOutcome::Withdrawn,
+        }
+    }
+}
+
+impl Default for HandoverAnswer {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 /// A preallocated trajectory slot moved between gateway and RT thread.
@@ -248,6 +392,8 @@ pub struct SharedStatus {
     pub csv_rows_lost: AtomicU64,
     /// Flight-recorder files that could not be written (recorder writer thread).
     pub recorder_failures: AtomicU64,
+    /// The fate of the queue or splice hand-over a client's answer waits on.
+    pub handover_answer: HandoverAnswer,
 }
 
 impl SharedStatus {
@@ -288,6 +434,7 @@ impl SharedStatus {
             loop_ended: AtomicBool::new(false),
             csv_rows_lost: AtomicU64::new(0),
             recorder_failures: AtomicU64::new(0),
+            handover_answer: HandoverAnswer::new(),
         }
     }
 
@@ -410,4 +557,55 @@ pub fn build(
         events_rx,
         Box::new(ReferenceSlot::empty()),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{HandoverAnswer, HandoverOutcome, HandoverRefusal};
+
+    #[test]
+    fn the_rt_threads_decision_stands_against_a_later_withdrawal() {
+        let answer = HandoverAnswer::new();
+        answer.arm(7);
+        assert_eq!(answer.outcome(7), HandoverOutcome::Pending);
+        assert!(answer.decide(7, Ok(())));
+        assert_eq!(answer.withdraw(7), HandoverOutcome::Taken);
+        assert_eq!(answer.outcome(7), HandoverOutcome::Taken);
+    }
+
+    #[test]
+    fn a_withdrawn_ticket_cannot_be_taken() {
+        let answer = HandoverAnswer::new();
+        answer.arm(8);
+        assert_eq!(answer.withdraw(8), HandoverOutcome::Withdrawn);
+        assert!(!answer.decide(8, Ok(())));
+        assert_eq!(answer.outcome(8), HandoverOutcome::Withdrawn);
+    }
+
+    #[test]
+    fn a_refusal_carries_its_reason_and_the_rt_clock() {
+        let answer = HandoverAnswer::new();
+        answer.arm(9);
+        let refusal = HandoverRefusal::JunctionPassed { clock_t_s: 1.25 };
+        assert!(answer.decide(9, Err(refusal)));
+        assert_eq!(answer.withdraw(9), HandoverOutcome::Refused(refusal));
+        answer.arm(10);
+        assert!(answer.decide(10, Err(HandoverRefusal::BaseNotRunning)));
+        assert_eq!(
+            answer.outcome(10),
+            HandoverOutcome::Refused(HandoverRefusal::BaseNotRunning)
+        );
+    }
+
+    #[test]
+    fn only_the_armed_ticket_is_decided() {
+        let answer = HandoverAnswer::new();
+        answer.arm(11);
+        assert!(
+            !answer.decide(12, Ok(())),
+            "an old ticket decided the new one"
+        );
+        assert_eq!(answer.outcome(11), HandoverOutcome::Pending);
+        assert_eq!(answer.outcome(12), HandoverOutcome::Withdrawn);
+    }
 }

@@ -462,7 +462,9 @@ impl<P: PlantIo, C: Clock> RtLoop<P, C> {
         }
         while let Ok(slot) = self.ends.slots_in.pop() {
             let mut outbox = RingOutbox::new(&mut self.ends, self.totals.cycles);
-            if let Some(request) = self.motion.take_slot(state, slot, &mut outbox) {
+            let answer = &self.status.handover_answer;
+            let confirm = |ticket, verdict| answer.decide(ticket, verdict);
+            if let Some(request) = self.motion.take_slot(state, slot, confirm, &mut outbox) {
                 self.requests.put(request);
             }
         }

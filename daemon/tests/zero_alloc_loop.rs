@@ -290,6 +290,7 @@ fn spline_splice_stop_and_stream_without_allocation_or_page_fault() {
         handover: Handover::Splice {
             base_id: 1,
             at_t_s: 3.0,
+            ticket: 0,
         },
     });
 

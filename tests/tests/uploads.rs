@@ -173,22 +173,22 @@ struct Pair {
 /// Plant and daemon (paper SCARA config, no --trajectory), ready; `extra` is appended to the
 /// config's `[trajectory]` table.
 fn start_pair(dir: &TempDir, test: &str, lockstep: bool, extra: &str) -> Pair {
-    start_pair_paused(dir, test, lockstep, extra, None)
+    start_pair_paused(dir, test, lockstep, extra, &[])
 }
 
-/// Like [`start_pair`]; with `pause_at` (lockstep) the plant stops itself before that frame
-/// (`--inject pause-at`) until the test sends `SIGCONT`, and neither the daemon's lockstep
-/// wait nor the plant's drive watchdog counts the pause.
+/// Like [`start_pair`]; with `pause_at` (lockstep) the plant stops itself before each of those
+/// frames (`--inject pause-at`) until the test sends `SIGCONT`, and neither the daemon's
+/// lockstep wait nor the plant's drive watchdog counts the pause.
 fn start_pair_paused(
     dir: &TempDir,
     test: &str,
     lockstep: bool,
     extra: &str,
-    pause_at: Option<u64>,
+    pause_at: &[u64],
 ) -> Pair {
     let bin = bin_dir();
     let instance = instance(test);
-    let loop_extra = if pause_at.is_some() {
+    let loop_extra = if !pause_at.is_empty() {
         "sensor_timeout_cycles = 100\nlockstep_timeout_ms = 600000"
     } else {
         "sensor_timeout_cycles = 100"
@@ -213,9 +213,15 @@ fn start_pair_paused(
         plant_args.push("--lockstep");
         daemon_args.push("--lockstep");
     }
-    let pause = pause_at.map(|frame| format!("pause-at={frame}"));
-    if let Some(pause) = &pause {
-        plant_args.extend(["--inject", pause, "--watchdog-ms", "600000"]);
+    let pauses: Vec<String> = pause_at
+        .iter()
+        .map(|frame| format!("pause-at={frame}"))
+        .collect();
+    for pause in &pauses {
+        plant_args.extend(["--inject", pause]);
+    }
+    if !pauses.is_empty() {
+        plant_args.extend(["--watchdog-ms", "600000"]);
     }
     // In real time the plant is a drive: SCHED_FIFO 70, below the daemon's 80, as the demo runs
     // it (plain, on a loaded machine it starved, sensor frames went missing and the run faulted
@@ -430,6 +436,91 @@ fn splice_is_continuous_in_position_and_velocity() {
     }
 }
 
+/// A splice is answered with what the RT thread did, never "accepted" and then dropped. The
+/// lockstep plant pauses itself twice: in Ready (frame 300), while the test uploads and starts
+/// a 6 s base, and 1.7 s into it (frame 2000). There the RT thread has sent its command and
+/// waits for the next frame, so it cannot look at a hand-over: the splice must come back
+/// "busy" once the gateway gave up waiting, and the base must run on, unspliced.
+#[test]
+fn a_splice_the_rt_thread_cannot_take_is_refused_and_changes_nothing() {
+    const READY_PAUSE_AT: u64 = 300;
+    const RUNNING_PAUSE_AT: u64 = 2_000;
+    let _serial = serial();
+    let dir = TempDir::new("splicebusy");
+    let mut pair = start_pair_paused(
+        &dir,
+        "splicebusy",
+        true,
+        "splice_lead_s = 1.0",
+        &[READY_PAUSE_AT, RUNNING_PAUSE_AT],
+    );
+    let paused = wait_until(Duration::from_secs(60), || pair.plant.is_stopped());
+    assert!(paused, "the plant never paused:\n{}", pair.plant.stderr());
+    let circle = circle_points(100.0);
+    let q0 = [circle[0].q_rad[0], circle[0].q_rad[1]];
+    let goal = [q0[0] + 0.008, q0[1] - 0.008];
+    let base = p2p_points(q0, goal, 6.0, 50.0);
+    assert!(pair.channel.upload(1, &base, 0).is_accepted());
+    assert!(pair.channel.start(1).is_accepted());
+    pair.plant.signal(Signal::SIGCONT);
+    assert!(
+        pair.channel
+            .wait_state(STATE_RUNNING, Duration::from_secs(60)),
+        "{}",
+        pair.daemon.stderr()
+    );
+    let paused = wait_until(Duration::from_secs(60), || pair.plant.is_stopped());
+    assert!(
+        paused,
+        "the plant never paused again:\n{}",
+        pair.plant.stderr()
+    );
+    let before = pair.channel.status();
+    assert_eq!(before.state, STATE_RUNNING);
+    let via = [q0[0] + 0.004, q0[1] - 0.004];
+    let next = p2p_points(via, [q0[0] - 0.1, q0[1] + 0.1], 2.0, 2.0);
+    let response = pair.channel.upload(2, &next, UPLOAD_FLAG_SPLICE);
+    assert!(
+        !response.is_accepted(),
+        "a splice the RT thread never saw was accepted"
+    );
+    assert_eq!(response.reject_code, REJECT_BUSY, "{}", response.message());
+    assert!(
+        response.message().contains(
+            "trajectory 2 not spliced onto 1: the RT thread did not take it within 100 ms; \
+             nothing changed, retry"
+        ),
+        "{}",
+        response.message()
+    );
+    let after = pair.channel.status();
+    assert_eq!(after.cycle, before.cycle, "the loop ran during the pause");
+    assert_eq!(after.trajectory_id, 1);
+    pair.plant.signal(Signal::SIGCONT);
+    assert!(
+        pair.channel
+            .wait_state(STATE_READY, Duration::from_secs(60)),
+        "{}",
+        pair.daemon.stderr()
+    );
+    let (csv, stderr) = finish(pair);
+    assert!(
+        !stderr.contains("spliced"),
+        "a withdrawn splice ran:\n{stderr}"
+    );
+    assert!(!stderr.contains("dropped"), "{stderr}");
+    let running = running_rows(&csv);
+    for (joint_idx, joint) in ["shoulder", "elbow"].iter().enumerate() {
+        let q_des = csv.floats(&format!("q_des_rad_{joint}"));
+        let end = q_des[*running.last().unwrap()];
+        assert!(
+            (end - goal[joint_idx]).abs() < 1e-9,
+            "{joint} ends at {end}, not the base's goal {}",
+            goal[joint_idx]
+        );
+    }
+}
+
 /// A stream that stops coming decelerates smoothly to hold. Lockstep, so every cycle is the
 /// simulated clock's: the plant pauses itself in Ready (frame `STREAM_PAUSE_AT`), the test
 /// sends 0.6 s of setpoints in one request (the RT thread buffers up to 64) and resumes the
@@ -446,7 +537,7 @@ fn starving_stream_decelerates_smoothly_to_hold() {
         "stream",
         true,
         "stream_timeout_s = 0.1",
-        Some(STREAM_PAUSE_AT),
+        &[STREAM_PAUSE_AT],
     );
     let paused = wait_until(Duration::from_secs(60), || pair.plant.is_stopped());
     assert!(paused, "the plant never paused:\n{}", pair.plant.stderr());

@@ -134,6 +134,8 @@ enum Act {
     Stall(u64),
     /// SIGTERM: the shutdown flag.
     Shutdown,
+    /// The gateway gives up waiting on the hand-over ticket it armed.
+    Withdraw(u32),
 }
 
 /// How the loop is set up for a case.
@@ -172,6 +174,26 @@ struct Harness {
     events: Consumer<Event>,
     now: Rc<Cell<u64>>,
     trace: String,
+    /// The hand-over ticket armed and not yet traced as decided.
+    armed: Option<u32>,
+}
+
+fn outcome_text(outcome: ring::HandoverOutcome) -> String {
+    use ring::{HandoverOutcome, HandoverRefusal};
+    match outcome {
+        HandoverOutcome::Pending => "pending".into(),
+        HandoverOutcome::Taken => "taken".into(),
+        HandoverOutcome::Withdrawn => "withdrawn".into(),
+        HandoverOutcome::Refused(HandoverRefusal::JunctionPassed { clock_t_s }) => {
+            format!("refused, junction passed (clock t={clock_t_s:.4})")
+        }
+        HandoverOutcome::Refused(HandoverRefusal::BaseNotRunning) => {
+            "refused, base not running".into()
+        }
+        HandoverOutcome::Refused(HandoverRefusal::StartMismatch) => {
+            "refused, start mismatch".into()
+        }
+    }
 }
 
 fn p2p_trajectory(q_rad: f64, duration_s: f64) -> Trajectory {
@@ -238,10 +260,15 @@ impl Harness {
             events,
             now,
             trace: String::new(),
+            armed: None,
         }
     }
 
     fn spline_slot(&mut self, id: u32, handover: Handover, q0: f64, q1: f64, duration_s: f64) {
+        // Slots the loop gave back are free again, as in the gateway.
+        while let Ok(slot) = self.gateway.slots_out.pop() {
+            self.gateway.idle_slots.push(slot);
+        }
         let mut slot = self.gateway.idle_slots.pop().unwrap();
         let mut spline = JointSpline::with_capacity(2, N_JOINTS);
         let mut end = [0.0; MAX_JOINTS];
@@ -260,6 +287,11 @@ impl Harness {
         slot.trajectory_id = id;
         slot.n_points = 2;
         slot.handover = handover;
+        // As the gateway does: arm the ticket, then push.
+        if handover.ticket() != 0 {
+            self.rt.status.handover_answer.arm(handover.ticket());
+            self.armed = Some(handover.ticket());
+        }
         self.gateway.slots_in.push(slot).unwrap();
     }
 
@@ -286,11 +318,28 @@ impl Harness {
             }
             Act::Stall(stall_ns) => self.rt.plant.stall_ns = stall_ns,
             Act::Shutdown => self.rt.status.shutdown.store(true, Ordering::Relaxed),
+            Act::Withdraw(ticket) => {
+                let outcome = self.rt.status.handover_answer.withdraw(ticket);
+                let _ = writeln!(self.trace, "  withdrew {ticket}: {}", outcome_text(outcome));
+                self.armed = None;
+            }
         }
     }
 
-    /// The last cycle's telemetry and the events since the previous trace.
+    /// The last cycle's telemetry, the events since the previous trace and the armed
+    /// ticket's answer once decided.
     fn trace_cycle(&mut self) {
+        self.trace_frame();
+        if let Some(ticket) = self.armed {
+            let outcome = self.rt.status.handover_answer.outcome(ticket);
+            if outcome != ring::HandoverOutcome::Pending {
+                let _ = writeln!(self.trace, "  answer {ticket}: {}", outcome_text(outcome));
+                self.armed = None;
+            }
+        }
+    }
+
+    fn trace_frame(&mut self) {
         let mut last = None;
         while let Ok(record) = self.gateway.telemetry.pop() {
             last = Some(record.frame);
@@ -409,7 +458,7 @@ fn check(name: &str, setup: Setup, script: &[Act], expected: &str) {
     assert!(harness.now.get() >= T0_NS);
 }
 
-use Act::{Plant, Request as Req, Run, Setpoint, Shutdown, Slot, Stall};
+use Act::{Plant, Request as Req, Run, Setpoint, Shutdown, Slot, Stall, Withdraw};
 use Answer::{At, Moving, NanVelocity, Silent, WrongJoints};
 
 #[test]
@@ -636,6 +685,7 @@ fn the_loop_follows_its_script() {
                     Handover::Splice {
                         base_id: 7,
                         at_t_s: 0.05,
+                        ticket: 0,
                     },
                     0.0,
                     0.5,
@@ -648,6 +698,7 @@ fn the_loop_follows_its_script() {
                     Handover::Splice {
                         base_id: 8,
                         at_t_s: 0.01,
+                        ticket: 0,
                     },
                     0.0,
                     0.5,
@@ -668,6 +719,87 @@ fn the_loop_follows_its_script() {
             "#,
         ),
         (
+            "a client's hand-over answer is what the RT thread did: taken, refused or withdrawn",
+            Setup {
+                initial: None,
+                ..LONG
+            },
+            &[
+                Slot(7, Handover::Start, 0.0, 1.0, 1.0),
+                Req(Request::Start),
+                Run(10),
+                Slot(
+                    8,
+                    Handover::Splice {
+                        base_id: 7,
+                        at_t_s: 0.05,
+                        ticket: 1,
+                    },
+                    0.0,
+                    0.5,
+                    0.5,
+                ),
+                Run(1),
+                Run(50),
+                Slot(
+                    9,
+                    Handover::Splice {
+                        base_id: 8,
+                        at_t_s: 0.01,
+                        ticket: 2,
+                    },
+                    0.0,
+                    0.5,
+                    0.5,
+                ),
+                Run(1),
+                Slot(
+                    10,
+                    Handover::Queue {
+                        base_id: 7,
+                        ticket: 3,
+                    },
+                    0.0,
+                    0.5,
+                    0.5,
+                ),
+                Run(1),
+                Slot(
+                    11,
+                    Handover::Splice {
+                        base_id: 8,
+                        at_t_s: 0.4,
+                        ticket: 4,
+                    },
+                    0.0,
+                    0.5,
+                    0.5,
+                ),
+                Withdraw(4),
+                Run(1),
+                Run(400),
+            ],
+            r#"
+                10 running fault=0 [] id=7 t=0.0090 q_des=0.0002 qd_des=0.0535 torque=on
+                    1: loaded 7
+                    1: Init -> Ready (first valid sensor frame)
+                    1: Ready -> Running (Start requested)
+                11 running fault=0 [] id=7 t=0.0100 q_des=0.0003 qd_des=0.0594 torque=on
+                    answer 1: taken
+                61 running fault=0 [] id=8 t=0.0100 q_des=0.0006 qd_des=0.1176 torque=on
+                    51: spliced onto 8 at 0.0500 s
+                62 running fault=0 [] id=8 t=0.0110 q_des=0.0007 qd_des=0.1291 torque=on
+                    62: hand-over of 9 dropped
+                    answer 2: refused, junction passed (clock t=0.0100)
+                63 running fault=0 [] id=8 t=0.0120 q_des=0.0009 qd_des=0.1405 torque=on
+                    63: hand-over of 10 dropped
+                    answer 3: refused, base not running
+                    withdrew 4: withdrawn
+                64 running fault=0 [] id=8 t=0.0130 q_des=0.0010 qd_des=0.1519 torque=on
+                464 running fault=0 [] id=8 t=0.4130 q_des=0.4599 qd_des=0.8623 torque=on
+            "#,
+        ),
+        (
             "a queued trajectory starts at the end of the running one; one for another id is dropped",
             Setup {
                 initial: None,
@@ -677,8 +809,26 @@ fn the_loop_follows_its_script() {
                 Slot(7, Handover::Start, 0.0, 0.1, 0.01),
                 Req(Request::Start),
                 Run(2),
-                Slot(8, Handover::Queue { base_id: 7 }, 0.1, 0.2, 0.01),
-                Slot(9, Handover::Queue { base_id: 3 }, 0.1, 0.2, 0.01),
+                Slot(
+                    8,
+                    Handover::Queue {
+                        base_id: 7,
+                        ticket: 0,
+                    },
+                    0.1,
+                    0.2,
+                    0.01,
+                ),
+                Slot(
+                    9,
+                    Handover::Queue {
+                        base_id: 3,
+                        ticket: 0,
+                    },
+                    0.1,
+                    0.2,
+                    0.01,
+                ),
                 Run(12),
                 Run(10),
             ],
@@ -704,10 +854,28 @@ fn the_loop_follows_its_script() {
                 Slot(7, Handover::Start, 0.0, 0.1, 0.01),
                 Req(Request::Start),
                 Run(20),
-                Slot(8, Handover::Queue { base_id: 7 }, 0.1, 0.2, 0.01),
+                Slot(
+                    8,
+                    Handover::Queue {
+                        base_id: 7,
+                        ticket: 0,
+                    },
+                    0.1,
+                    0.2,
+                    0.01,
+                ),
                 Run(1),
                 Run(20),
-                Slot(9, Handover::Queue { base_id: 8 }, 0.0, 0.2, 0.01),
+                Slot(
+                    9,
+                    Handover::Queue {
+                        base_id: 8,
+                        ticket: 0,
+                    },
+                    0.0,
+                    0.2,
+                    0.01,
+                ),
                 Run(1),
             ],
             r#"
