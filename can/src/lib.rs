@@ -3,7 +3,9 @@
 //! the CAN master ([`master::Master`]) and an emulated drive ([`emulator::DriveEmulator`]).
 //!
 //! Architecture invariant: this crate does no I/O. No sockets, no clock reads (time is a
-//! `u64` nanosecond argument), no threads, no logging. The cyclic functions of the master
+//! `u64` nanosecond argument), no threads, no logging. The one exception is opt-in: with
+//! feature `socketcan`, [`socket`] is the SocketCAN glue both ends of the bus use (open a
+//! socket, set its options, read and write frames as this crate's [`CanFrame`]). The cyclic functions of the master
 //! and the emulator do not allocate: they write into caller-provided [`frame::FrameSink`]s
 //! and fixed-capacity state.
 
@@ -24,6 +26,8 @@ pub mod pdo;
 pub mod scaling;
 pub mod sdo;
 pub mod sim_bus;
+#[cfg(feature = "socketcan")]
+pub mod socket;
 pub mod sync;
 
 pub use frame::{CanFrame, Cob, FrameBuffer, FrameError, FrameSink, NodeId, SinkFull};

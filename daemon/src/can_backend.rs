@@ -31,7 +31,6 @@ use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::time::Duration;
 
 use serde::Deserialize;
-use socketcan::{CanSocket, EmbeddedFrame, Frame, ShouldRetry, Socket, SocketOptions, StandardId};
 use tdcim_can::busload::{BusLoad, BusLoadInput, DEFAULT_LOAD_BUDGET};
 use tdcim_can::cia402::DriveState;
 use tdcim_can::frame::{Cob, FrameBuffer};
@@ -40,6 +39,10 @@ use tdcim_can::master::{
     MasterFault, MasterPhase,
 };
 use tdcim_can::scaling::AxisScaling;
+use tdcim_can::socket::{
+    CAN_ERR_ALL_CLASSES, CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_PASSIVE, RxEvent, SocketLink,
+    TxError,
+};
 use tdcim_can::{CanFrame, NodeId};
 use tdcim_shm_types::{
     CommandFrame, JOINT_STATUS_FAULT, JOINT_STATUS_TORQUE_ENABLED, JOINT_STATUS_VALID, MODE_TORQUE,
@@ -57,14 +60,7 @@ pub const RX_FRAMES_PER_POLL: usize = 64;
 pub const RX_FRAMES_PER_CYCLE_START: usize = 256;
 /// Error classes the socket subscribes to (`CAN_ERR_*`): TX timeout, lost arbitration,
 /// controller, protocol, transceiver, ACK, bus-off, bus error, restarted, counters.
-pub const ERROR_MASK: u32 =
-    0x001 | 0x002 | 0x004 | 0x008 | 0x010 | 0x020 | 0x040 | 0x080 | 0x100 | 0x200;
-/// `CAN_ERR_CRTL`: controller problem, details in data byte 1.
-const CAN_ERR_CRTL: u32 = 0x004;
-/// `CAN_ERR_BUSOFF`.
-const CAN_ERR_BUSOFF: u32 = 0x040;
-/// `CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE` in data byte 1.
-const CTRL_ERROR_PASSIVE: u8 = 0x10 | 0x20;
+pub const ERROR_MASK: u32 = CAN_ERR_ALL_CLASSES;
 /// Frames the master may produce in one call (SYNC or SDOs plus one RPDO per axis).
 const OUT_CAPACITY: usize = 4 * MAX_AXES + 8;
 
@@ -554,7 +550,7 @@ pub enum CanBackendError {
 
 /// The CAN backend: the master, its socket and the cycle bookkeeping.
 pub struct CanBackend {
-    socket: CanSocket,
+    socket: SocketLink,
     master: Master,
     nodes: [Option<NodeId>; MAX_AXES],
     out: FrameBuffer<OUT_CAPACITY>,
@@ -585,33 +581,36 @@ impl CanBackend {
         settings: &CanSettings,
         reporter: Option<CanReporter>,
     ) -> Result<CanBackend, CanBackendError> {
-        let socket_error = |what, error| CanBackendError::Socket {
-            interface: settings.interface.clone(),
-            what,
-            error,
-        };
-        let socket = CanSocket::open(&settings.interface)
-            .map_err(|error| socket_error("opening the CAN interface", error))?;
-        socket
-            .set_error_filter(ERROR_MASK)
-            .map_err(|error| socket_error("setting the error-frame mask", error))?;
-        CanBackend::from_socket(socket, settings, reporter)
+        let socket = SocketLink::open(&settings.interface, ERROR_MASK).map_err(|error| {
+            CanBackendError::Socket {
+                interface: settings.interface.clone(),
+                what: error.step.what(),
+                error: error.error,
+            }
+        })?;
+        CanBackend::from_link(socket, settings, reporter)
     }
 
     /// Wraps an open socket (for tests: one end of a Unix socketpair, where CAN socket
     /// options do not apply), setting it nonblocking.
     pub fn from_socket(
-        socket: CanSocket,
+        socket: socketcan::CanSocket,
         settings: &CanSettings,
         reporter: Option<CanReporter>,
     ) -> Result<CanBackend, CanBackendError> {
-        socket
-            .set_nonblocking(true)
-            .map_err(|error| CanBackendError::Socket {
-                interface: settings.interface.clone(),
-                what: "setting nonblocking",
-                error,
-            })?;
+        let socket = SocketLink::from_socket(socket).map_err(|error| CanBackendError::Socket {
+            interface: settings.interface.clone(),
+            what: tdcim_can::socket::OpenStep::Nonblocking.what(),
+            error,
+        })?;
+        CanBackend::from_link(socket, settings, reporter)
+    }
+
+    fn from_link(
+        socket: SocketLink,
+        settings: &CanSettings,
+        reporter: Option<CanReporter>,
+    ) -> Result<CanBackend, CanBackendError> {
         let master = Master::new(settings.master, &settings.axes)
             .map_err(|error| CanBackendError::Config(error.to_string()))?;
         let n_axes = settings.axes.len();
@@ -947,36 +946,34 @@ impl CanBackend {
     /// Reads up to `budget` frames without blocking and hands them to the master.
     fn drain(&mut self, now_ns: u64, budget: usize) {
         for _ in 0..budget {
-            let frame = match self.socket.read_frame() {
-                Ok(frame) => frame,
-                Err(error) if error.should_retry() => return,
+            let event = match self.socket.try_recv() {
+                Ok(Some(event)) => event,
+                Ok(None) => return,
                 Err(_) => {
                     self.counters.rx_errors += 1;
                     return;
                 }
             };
-            match frame {
-                socketcan::CanFrame::Data(data) if !data.is_extended() => {
+            match event {
+                RxEvent::Data(frame) => {
                     self.counters.rx_frames += 1;
-                    let Ok(frame) = CanFrame::new(data.raw_id() as u16, data.data()) else {
-                        self.counters.rx_ignored += 1;
-                        continue;
-                    };
                     self.on_frame(&frame, now_ns);
                 }
-                socketcan::CanFrame::Error(error) => {
+                RxEvent::Error { class_bits, data } => {
                     self.counters.error_frames += 1;
-                    let class = error.error_bits();
-                    let controller = error.data().get(1).copied().unwrap_or(0);
-                    if class & CAN_ERR_BUSOFF != 0 {
+                    let controller = data[1];
+                    if class_bits & CAN_ERR_BUSOFF != 0 {
                         self.counters.bus_off += 1;
                         self.raise(BackendFault::BusOff);
-                    } else if class & CAN_ERR_CRTL != 0 && controller & CTRL_ERROR_PASSIVE != 0 {
+                    } else if class_bits & CAN_ERR_CRTL != 0
+                        && controller & CAN_ERR_CRTL_PASSIVE != 0
+                    {
                         self.counters.error_passive += 1;
                         self.raise(BackendFault::ErrorPassive);
                     }
                 }
-                _ => {
+                // Remote, extended, or a standard data frame that does not decode.
+                RxEvent::Foreign => {
                     self.counters.rx_frames += 1;
                     self.counters.rx_ignored += 1;
                 }
@@ -1015,24 +1012,21 @@ impl CanBackend {
     fn transmit(&mut self, _now_ns: u64) {
         for frame_idx in 0..self.out.len() {
             let frame = self.out.as_slice()[frame_idx];
-            let Some(out) = to_socketcan(&frame) else {
-                self.counters.tx_errors += 1;
-                continue;
-            };
-            match self.socket.write_frame(&out) {
+            match self.socket.send(&frame) {
                 Ok(()) => self.counters.tx_frames += 1,
-                Err(error) if error.raw_os_error() == Some(libc::ENOBUFS) => {
+                Err(TxError::Unconvertible) => self.counters.tx_errors += 1,
+                Err(TxError::NoBufs) => {
                     self.counters.tx_nobufs += 1;
                     self.raise(BackendFault::TxFailed {
                         errno: libc::ENOBUFS,
                     });
                     break;
                 }
-                Err(error) if error.should_retry() => {
+                Err(TxError::WouldBlock) => {
                     self.counters.tx_dropped += (self.out.len() - frame_idx) as u64;
                     break;
                 }
-                Err(error) => {
+                Err(TxError::Io(error)) => {
                     self.counters.tx_errors += 1;
                     self.raise(BackendFault::TxFailed {
                         errno: error.raw_os_error().unwrap_or(0),
@@ -1152,10 +1146,4 @@ impl PlantIo for CanBackend {
     fn finish(&mut self) {
         self.finish_at(sys::monotonic_ns());
     }
-}
-
-/// Converts a codec frame into a socketcan data frame.
-pub fn to_socketcan(frame: &CanFrame) -> Option<socketcan::CanFrame> {
-    let id = StandardId::new(frame.id())?;
-    socketcan::CanDataFrame::new(id, frame.payload()).map(socketcan::CanFrame::Data)
 }

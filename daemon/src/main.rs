@@ -11,8 +11,6 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use iceoryx2::prelude::*;
-use nix::sys::signal::{SigSet, Signal};
-use nix::sys::signalfd::{SfdFlags, SignalFd};
 use tdcim_control::ControllerKind;
 use tdcim_shm_types::{fault_name, state_name};
 use tdcimd::config::{DEFAULT_CONFIG_PATH, DaemonConfig};
@@ -428,12 +426,7 @@ fn report(totals: &LoopTotals, histograms: &LoopHistograms) {
 fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     // Block the termination signals in every thread (threads inherit the mask) and read them
     // from a signalfd in this supervisor thread.
-    let mut signals = SigSet::empty();
-    signals.add(Signal::SIGTERM);
-    signals.add(Signal::SIGINT);
-    signals.thread_block().context("blocking SIGTERM/SIGINT")?;
-    let signal_fd =
-        SignalFd::with_flags(&signals, SfdFlags::SFD_NONBLOCK).context("creating a signalfd")?;
+    let mut termination = tdcim_signals::Termination::install()?;
 
     let mut config = DaemonConfig::load(&cli.config)?;
     if let Some(kind) = cli.controller {
@@ -710,14 +703,9 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     let mut setup_failed = None;
     let mut shutdown_requested_at = None;
     loop {
-        while let Ok(Some(info)) = signal_fd.read_signal() {
-            let name = if info.ssi_signo == Signal::SIGINT as u32 {
-                "SIGINT"
-            } else {
-                "SIGTERM"
-            };
+        while let Some(signal) = termination.pending() {
             if shutdown_requested_at.is_none() {
-                info!("{name}: controlled stop, then torque off");
+                info!("{}: controlled stop, then torque off", signal.name());
                 status.shutdown.store(true, Ordering::Relaxed);
                 shutdown_requested_at = Some(Instant::now());
             }

@@ -16,10 +16,11 @@ use tdcim_can::emulator::{DriveEmulator, DriveEmulatorConfig, EmulatorNmt};
 use tdcim_can::frame::{COB_SYNC, FrameBuffer};
 use tdcim_can::master::{AxisConfig, AxisFault, MasterConfig, MasterFault, MasterPhase, NodeFault};
 use tdcim_can::scaling::AxisScaling;
+use tdcim_can::socket::to_socketcan;
 use tdcim_can::{CanFrame, NodeId};
 use tdcim_shm_types::{CommandFrame, MODE_TORQUE, SensorFrame};
 use tdcimd::backend::PlantIo;
-use tdcimd::can_backend::{CanBackend, CanFault, CanSettings, to_socketcan};
+use tdcimd::can_backend::{CanBackend, CanFault, CanSettings};
 use tdcimd::monitors::BackendFault;
 
 const INERTIA_KG_M2: [f64; 2] = [0.1, 0.03];

@@ -17,12 +17,15 @@ use std::io;
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use socketcan::{CanSocket, EmbeddedFrame, Frame, ShouldRetry, Socket, SocketOptions, StandardId};
 use tdcim_can::emulator::{DriveEmulator, DriveEmulatorConfig};
 use tdcim_can::frame::{COB_SYNC, FrameBuffer, FrameSink};
 use tdcim_can::scaling::AxisScaling;
 use tdcim_can::sdo::{
     ObjectAddress, SdoAbortCode, SdoRequest, SdoResponse, decode_request, encode_response,
+};
+use tdcim_can::socket::{
+    CAN_ERR_ALL_CLASSES, CAN_ERR_BUSOFF, CAN_ERR_LOSTARB, CAN_ERR_TRX, OpenStep, RxEvent,
+    SocketLink, TxError,
 };
 use tdcim_can::{CanFrame, NodeId};
 use tdcim_control::{JointArray, MAX_JOINTS, Nanos};
@@ -44,40 +47,11 @@ pub const DEFAULT_RATED_TORQUE_MNM: u32 = 3000;
 /// Drive-side watchdog of the simulated drives (generous: the VM's timing is emulated).
 pub const DEFAULT_WATCHDOG_TIMEOUT_NS: u64 = 100_000_000;
 /// Error classes the socket subscribes to (`CAN_ERR_*`: TX timeout, controller, protocol,
-/// ACK, bus-off, bus error, restarted, counters).
-pub const ERROR_MASK: u32 = 0x001 | 0x004 | 0x008 | 0x020 | 0x040 | 0x080 | 0x100 | 0x200;
-/// `CAN_ERR_BUSOFF` class bit.
-pub const CAN_ERR_BUSOFF: u32 = 0x040;
+/// ACK, bus-off, bus error, restarted, counters): all but lost arbitration and transceiver.
+pub const ERROR_MASK: u32 = CAN_ERR_ALL_CLASSES & !(CAN_ERR_LOSTARB | CAN_ERR_TRX);
 
 /// Frames a drive may emit for one received frame or tick.
 const OUT_CAPACITY: usize = 16;
-
-/// One event read from the bus.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum RxEvent {
-    /// A standard-id data frame.
-    Data(CanFrame),
-    /// An error frame: its class bits (`CAN_ERR_*`) and data bytes.
-    Error {
-        /// Class bits of the CAN id (without `CAN_ERR_FLAG`).
-        class_bits: u32,
-        /// The eight data bytes (controller, protocol details, counters).
-        data: [u8; 8],
-    },
-    /// A frame the drives do not use (remote, extended id).
-    Foreign,
-}
-
-/// Why a frame was not sent.
-#[derive(Debug)]
-pub enum TxError {
-    /// The socket buffer is full (EAGAIN): the frame is dropped.
-    WouldBlock,
-    /// The device queue is full (ENOBUFS): frames are not leaving, a bus fault.
-    NoBufs,
-    /// Any other error.
-    Io(io::Error),
-}
 
 /// A CAN endpoint the drives talk through.
 pub trait CanLink {
@@ -87,94 +61,24 @@ pub trait CanLink {
     fn recv_timeout(&mut self, timeout: Duration) -> io::Result<Option<RxEvent>>;
 }
 
-/// A socketcan socket: a real (v)can interface, or any fd carrying `struct can_frame`s.
-pub struct SocketLink {
-    socket: CanSocket,
-}
-
-impl SocketLink {
-    /// Opens `iface` nonblocking, with the error-frame mask [`ERROR_MASK`] set.
-    pub fn open(iface: &str) -> anyhow::Result<SocketLink> {
-        let socket =
-            CanSocket::open(iface).with_context(|| format!("opening CAN interface {iface}"))?;
-        socket
-            .set_error_filter(ERROR_MASK)
-            .with_context(|| format!("{iface}: setting the error-frame mask"))?;
-        let link = SocketLink::from_socket(socket)
-            .with_context(|| format!("{iface}: setting nonblocking"))?;
-        Ok(link)
-    }
-
-    /// Wraps an already open socket (for example one end of a Unix socketpair, where CAN
-    /// socket options do not apply), setting it nonblocking.
-    pub fn from_socket(socket: CanSocket) -> io::Result<SocketLink> {
-        socket.set_nonblocking(true)?;
-        Ok(SocketLink { socket })
-    }
-}
-
-/// Converts a socketcan frame into an [`RxEvent`].
-pub fn rx_event(frame: &socketcan::CanFrame) -> RxEvent {
-    match frame {
-        socketcan::CanFrame::Data(data) if !data.is_extended() => {
-            let payload = data.data();
-            match CanFrame::new(data.raw_id() as u16, payload) {
-                Ok(frame) => RxEvent::Data(frame),
-                Err(_) => RxEvent::Foreign,
-            }
-        }
-        socketcan::CanFrame::Error(error) => {
-            let mut bytes = [0u8; 8];
-            let payload = error.data();
-            let n_bytes = payload.len().min(8);
-            bytes[..n_bytes].copy_from_slice(&payload[..n_bytes]);
-            RxEvent::Error {
-                class_bits: error.error_bits(),
-                data: bytes,
-            }
-        }
-        _ => RxEvent::Foreign,
-    }
-}
-
-/// Converts a codec frame into a socketcan data frame.
-pub fn to_socketcan(frame: &CanFrame) -> Option<socketcan::CanFrame> {
-    let id = StandardId::new(frame.id())?;
-    socketcan::CanDataFrame::new(id, frame.payload()).map(socketcan::CanFrame::Data)
+/// Opens `iface` for the drives: nonblocking, with the error-frame mask [`ERROR_MASK`] set.
+pub fn open_link(iface: &str) -> anyhow::Result<SocketLink> {
+    SocketLink::open(iface, ERROR_MASK).map_err(|error| {
+        let context = match error.step {
+            OpenStep::Open => format!("opening CAN interface {iface}"),
+            step => format!("{iface}: {}", step.what()),
+        };
+        anyhow::Error::new(error.error).context(context)
+    })
 }
 
 impl CanLink for SocketLink {
     fn send(&mut self, frame: &CanFrame) -> Result<(), TxError> {
-        let Some(out) = to_socketcan(frame) else {
-            return Err(TxError::Io(io::Error::new(
-                io::ErrorKind::InvalidInput,
-                "frame does not convert",
-            )));
-        };
-        match self.socket.write_frame(&out) {
-            Ok(()) => Ok(()),
-            Err(error) if error.raw_os_error() == Some(nix::libc::ENOBUFS) => Err(TxError::NoBufs),
-            Err(error) if error.should_retry() => Err(TxError::WouldBlock),
-            Err(error) => Err(TxError::Io(error)),
-        }
+        SocketLink::send(self, frame)
     }
 
     fn recv_timeout(&mut self, timeout: Duration) -> io::Result<Option<RxEvent>> {
-        match self.socket.read_frame() {
-            Ok(frame) => return Ok(Some(rx_event(&frame))),
-            Err(error) if error.should_retry() => {}
-            Err(error) => return Err(error),
-        }
-        if timeout.is_zero() {
-            return Ok(None);
-        }
-        match self.socket.read_frame_timeout(timeout) {
-            Ok(frame) => Ok(Some(rx_event(&frame))),
-            Err(error) if error.kind() == io::ErrorKind::TimedOut || error.should_retry() => {
-                Ok(None)
-            }
-            Err(error) => Err(error),
-        }
+        SocketLink::recv_timeout(self, timeout)
     }
 }
 
@@ -542,7 +446,7 @@ impl CanDrives {
                     }
                     return;
                 }
-                Err(TxError::Io(error)) => {
+                Err(error @ (TxError::Io(_) | TxError::Unconvertible)) => {
                     self.stats.n_tx_errors += 1;
                     if self.stats.n_tx_errors.is_power_of_two() {
                         eprintln!("tdcim-plant-sim: CAN send failed: {error}");
@@ -605,7 +509,7 @@ pub fn serve(
     let mut config = CanDrivesConfig::for_scenario(scenario)?;
     config.watchdog_timeout_ns = watchdog_timeout_ns;
     let mut drives = CanDrives::new(scenario, nodes, config)?;
-    let mut link = SocketLink::open(iface)?;
+    let mut link = open_link(iface)?;
     let node_list: Vec<String> = nodes.iter().map(|node| node.to_string()).collect();
     eprintln!(
         "tdcim-plant-sim: CiA 402 drives {} on {iface} for {} (watchdog {} ms, {} counts/rev, \

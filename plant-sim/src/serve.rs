@@ -24,10 +24,8 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use iceoryx2::prelude::*;
-use nix::sys::signal::{SigSet, Signal};
-use nix::sys::signalfd::{SfdFlags, SignalFd};
+use nix::sys::signal::Signal;
 use tdcim_control::{MAX_JOINTS, Nanos};
 use tdcim_plant_sim::offline::{Measurement, Rig};
 use tdcim_plant_sim::scenario::Scenario;
@@ -153,12 +151,7 @@ impl Frames {
 
 /// Runs the plant process until SIGTERM or SIGINT.
 pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
-    let mut signals = SigSet::empty();
-    signals.add(Signal::SIGTERM);
-    signals.add(Signal::SIGINT);
-    signals.thread_block().context("blocking SIGTERM/SIGINT")?;
-    let signal_fd =
-        SignalFd::with_flags(&signals, SfdFlags::SFD_NONBLOCK).context("creating a signalfd")?;
+    let mut termination = tdcim_signals::Termination::install()?;
 
     let scenario = Scenario::load(options.scenario)?;
     let n_joints = scenario.n_joints();
@@ -425,14 +418,10 @@ pub fn run(options: &ServeOptions) -> anyhow::Result<()> {
         }
         if now.duration_since(last_signal_check) > Duration::from_millis(2) {
             last_signal_check = now;
-            if let Ok(Some(info)) = signal_fd.read_signal() {
-                let name = if info.ssi_signo == Signal::SIGINT as u32 {
-                    "SIGINT"
-                } else {
-                    "SIGTERM"
-                };
+            if let Some(signal) = termination.pending() {
                 eprintln!(
-                    "tdcim-plant-sim serve: {name}: exiting after {n_commands} commands, plant time {} s",
+                    "tdcim-plant-sim serve: {}: exiting after {n_commands} commands, plant time {} s",
+                    signal.name(),
                     rig.state().t.as_secs_f64()
                 );
                 if let Some(path) = options.rtt_json {

@@ -14,11 +14,9 @@ use socketcan::{CanErrorFrame, CanSocket, EmbeddedFrame, Socket, StandardId};
 use tdcim_can::cia402::DriveState;
 use tdcim_can::emulator::EmulatorNmt;
 use tdcim_can::master::{AxisConfig, Master, MasterConfig, MasterPhase};
+use tdcim_can::socket::{CAN_ERR_BUSOFF, RxEvent, SocketLink, TxError, rx_event, to_socketcan};
 use tdcim_can::{CanFrame, FrameBuffer, NodeId};
-use tdcim_plant_sim::can_drives::{
-    CAN_ERR_BUSOFF, CanDrives, CanDrivesConfig, CanLink, RxEvent, SocketLink, TxError, parse_nodes,
-    rx_event, to_socketcan,
-};
+use tdcim_plant_sim::can_drives::{CanDrives, CanDrivesConfig, CanLink, parse_nodes};
 use tdcim_plant_sim::scenario::Scenario;
 
 const CYCLE_NS: u64 = 1_000_000;
@@ -343,4 +341,10 @@ fn node_lists_are_validated() {
     let config = CanDrivesConfig::new().unwrap();
     assert!(CanDrives::new(&scara(), &parse_nodes("1").unwrap(), config).is_err());
     assert!(CanDrives::new(&scara(), &parse_nodes("3,3").unwrap(), config).is_err());
+}
+
+#[test]
+fn the_drives_subscribe_to_every_error_class_but_arbitration_and_transceiver() {
+    // TX timeout, controller, protocol, ACK, bus-off, bus error, restarted, counters.
+    assert_eq!(tdcim_plant_sim::can_drives::ERROR_MASK, 0x3ED);
 }

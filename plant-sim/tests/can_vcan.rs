@@ -17,10 +17,8 @@ use socketcan::{CanErrorFrame, CanSocket, Socket};
 use tdcim_can::FrameBuffer;
 use tdcim_can::cia402::DriveState;
 use tdcim_can::master::{AxisConfig, Master, MasterConfig, MasterPhase};
-use tdcim_plant_sim::can_drives::{
-    CAN_ERR_BUSOFF, CanDrives, CanDrivesConfig, RxEvent, SocketLink, parse_nodes, rx_event,
-    to_socketcan,
-};
+use tdcim_can::socket::{CAN_ERR_BUSOFF, RxEvent, rx_event, to_socketcan};
+use tdcim_plant_sim::can_drives::{CanDrives, CanDrivesConfig, open_link, parse_nodes};
 use tdcim_plant_sim::scenario::Scenario;
 
 const CYCLE: Duration = Duration::from_millis(5);
@@ -55,7 +53,7 @@ fn spawn_drives(iface: &str, watchdog_ms: u64) -> (Arc<AtomicBool>, thread::Join
     let mut config = CanDrivesConfig::new().unwrap();
     config.watchdog_timeout_ns = watchdog_ms * 1_000_000;
     let mut drives = CanDrives::new(&scara(), &parse_nodes("1,2").unwrap(), config).unwrap();
-    let mut link = SocketLink::open(iface).unwrap();
+    let mut link = open_link(iface).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let stop_flag = stop.clone();
     let handle = thread::spawn(move || {
