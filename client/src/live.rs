@@ -218,11 +218,20 @@ pub struct WatchJoint {
     pub tau_nm: f64,
 }
 
-/// Shows live telemetry until Ctrl-C or `duration`.
+/// When `watch` ends (default: never, until Ctrl-C).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct WatchStop {
+    /// After this long (wall time).
+    pub duration: Option<Duration>,
+    /// After this many snapshots that show a frame.
+    pub snapshots: Option<u64>,
+}
+
+/// Shows the telemetry of `instance`, refreshed every 100 ms, until `stop`.
 pub fn watch(
     instance: &str,
     joint_names: &[String],
-    duration: Option<Duration>,
+    stop: WatchStop,
     json: bool,
 ) -> anyhow::Result<()> {
     let node = client_node("tdcim-client-watch", true)?;
@@ -236,6 +245,7 @@ pub fn watch(
     let mut compute = NsStats::default();
     let mut n_frames = 0u64;
     let mut next_draw = Instant::now() + refresh;
+    let mut n_shown = 0u64;
     loop {
         source.drain(&mut invalid, |frame| {
             gaps.see(frame.cycle);
@@ -263,8 +273,15 @@ pub fn watch(
             wakeup = NsStats::default();
             compute = NsStats::default();
             n_frames = 0;
+            n_shown += u64::from(latest.is_some());
+            if stop.snapshots.is_some_and(|count| n_shown >= count) {
+                break;
+            }
         }
-        if duration.is_some_and(|duration| started.elapsed() >= duration) {
+        if stop
+            .duration
+            .is_some_and(|duration| started.elapsed() >= duration)
+        {
             break;
         }
         if node.wait(Duration::from_millis(2)).is_err() {

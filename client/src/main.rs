@@ -259,6 +259,9 @@ struct WatchArgs {
     /// Stop after this long (default: until Ctrl-C).
     #[arg(long, value_parser = options::duration, allow_negative_numbers = true)]
     duration: Option<Duration>,
+    /// Stop after this many snapshots that show telemetry (one every 100 ms).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    count: Option<u64>,
 }
 
 #[derive(Args)]
@@ -266,7 +269,8 @@ struct RecordArgs {
     /// Output: .mcap (Foxglove, PlotJuggler) or .csv.
     #[arg(long)]
     out: PathBuf,
-    /// Daemon time to record (frame deadlines), e.g. 10s, 500ms; default until Ctrl-C.
+    /// Daemon time to record (frame deadlines; in lockstep the simulated time), e.g. 10s,
+    /// 500ms; default until Ctrl-C.
     #[arg(long, value_parser = options::duration, allow_negative_numbers = true)]
     duration: Option<Duration>,
     /// Number of cycles to record (e.g. 10000 for 10 s at 1 kHz).
@@ -278,7 +282,7 @@ struct RecordArgs {
     /// Cycles kept after the motion with --until-idle.
     #[arg(long, default_value_t = 0)]
     tail: u64,
-    /// Joint names for the columns (default j0, j1, ...; the daemon config's names).
+    /// Joint names for the columns (default: the daemon's, from its status answer).
     #[arg(long, value_delimiter = ',')]
     joints: Option<Vec<String>>,
     /// Give up when no frame arrives for this long.
@@ -406,7 +410,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 Some(names) => names,
                 None => DaemonInfo::ask(&mut connect()?)?.joints,
             };
-            live::watch(instance, &names, args.duration, json)
+            let stop = live::WatchStop {
+                duration: args.duration,
+                snapshots: args.count,
+            };
+            live::watch(instance, &names, stop, json)
         }
         Command::Record(args) => {
             let names = match args.joints {

@@ -543,15 +543,13 @@ fn ten_second_recording_of_the_real_daemon_holds_every_cycle() {
     assert!(daemon.wait_timeout(Duration::from_secs(10)).is_some());
 }
 
-/// `upload --splice` and `upload --queue` send the daemon's commit flags: a circle spliced onto
-/// a running one near its start, then a third queued behind it, each acknowledged by the daemon
-/// (not a client-side wait), and the queued one runs last.
-///
-/// Lockstep, and the plant pauses itself (`--inject pause-at`) before frames 300 (Ready), 500
-/// (0.2 s into the first circle) and 900 (the splice taken over at 0.25 s): each upload is sent
-/// while the loop waits at a known cycle, so none depends on how fast the client process
-/// starts (in real time a client that started 1 s late met a circle too far from its start to
-/// splice onto, or a second circle already ended, with nothing to queue behind).
+/// `upload --splice` and `upload --queue` send the daemon's commit flags, and their answer is
+/// what the RT thread did. Lockstep, and the plant pauses itself (`--inject pause-at`) before
+/// frames 300 (Ready: the first circle is uploaded and started) and 500 (0.2 s into it). At the
+/// second pause the RT thread waits for its next frame and cannot take a hand-over, so both
+/// commits come back busy, naming the flag, and nothing changes: the first circle runs to its
+/// end. (A splice and a queue that the RT thread takes: `tests/tests/uploads.rs` and the RT
+/// loop's table tests.)
 #[test]
 fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
     let dir = TempDir::new("client-flags");
@@ -586,8 +584,6 @@ fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
             "pause-at=300",
             "--inject",
             "pause-at=500",
-            "--inject",
-            "pause-at=900",
         ],
         dir.path(),
     );
@@ -603,7 +599,8 @@ fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
     wait_for_status(&instance, &mut daemon);
     let circle = dir.path().join("circle.csv").display().to_string();
     assert!(run(&["gen", "circle", "--out", &circle]).status.success());
-    let upload = |id: &str, flag: &str| -> serde_json::Value {
+    // `upload` with a commit flag: its exit status and its JSON lines (answer or error).
+    let upload = |id: &str, flag: &str| -> (Option<i32>, String) {
         let mut args = vec![
             "upload",
             &circle,
@@ -617,12 +614,8 @@ fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
             args.push(flag);
         }
         let output = run(&args);
-        assert!(
-            output.status.success(),
-            "upload {flag}: {}",
-            stderr(&output)
-        );
-        serde_json::from_slice(&output.stdout).expect("json")
+        let text = String::from_utf8_lossy(&output.stdout).into_owned() + &stderr(&output);
+        (output.status.code(), text)
     };
     let wait_paused = |what: &str| {
         let paused = tdcim_tests::wait_until(Duration::from_secs(60), || plant.is_stopped());
@@ -631,48 +624,41 @@ fn upload_splice_and_queue_send_the_commit_flags_to_the_real_daemon() {
     let resume = || plant.signal(nix::sys::signal::Signal::SIGCONT);
 
     wait_paused("in Ready");
-    let first = upload("11", "--start");
-    assert_eq!(first["started"], true, "{first}");
+    let (code, first) = upload("11", "--start");
+    assert_eq!(code, Some(0), "{first}");
+    assert!(first.contains("\"started\":true"), "{first}");
     resume();
-    // 0.2 s into the lap the circle has moved a fraction of a mrad: a splice of the same
-    // circle is within the start tolerance there.
+    // 0.2 s into trajectory 11 the plant is paused: the RT thread waits for its next frame and
+    // cannot take a hand-over. The daemon's answers name the flags the client sent, and say
+    // that nothing changed (never "accepted" for a hand-over the RT thread then drops).
     wait_paused("0.2 s into trajectory 11");
-    let spliced = upload("12", "--splice");
-    let message = spliced["message"].as_str().unwrap_or_default();
-    assert!(
-        message.contains("spliced onto 11"),
-        "the daemon did not splice: {spliced}"
-    );
+    for (id, flag, what) in [
+        ("12", "--splice", "trajectory 12 not spliced onto 11"),
+        ("13", "--queue", "trajectory 13 not queued after 11"),
+    ] {
+        let (code, answer) = upload(id, flag);
+        assert_eq!(code, Some(tdcim_client::exit::EXIT_FAILURE), "{answer}");
+        assert!(
+            answer.contains(&format!(
+                "{what}: the RT thread did not take it within 100 ms; nothing changed, retry"
+            )),
+            "{answer}"
+        );
+    }
     resume();
-    // The RT thread takes the splice over at its junction, splice_lead_s (0.05 s) later, long
-    // before the next pause; until then the daemon would still queue behind 11.
-    wait_paused("after the splice");
-    let spliced_in = tdcim_tests::wait_until(Duration::from_secs(10), || {
-        daemon.stderr().contains("trajectory 12 spliced in")
-    });
-    assert!(
-        spliced_in,
-        "the splice never took effect: {}",
-        daemon.stderr()
-    );
-    let queued = upload("13", "--queue");
-    let message = queued["message"].as_str().unwrap_or_default();
-    assert!(
-        message.contains("queued: starts when 12 ends"),
-        "the daemon did not queue: {queued}"
-    );
-    assert_eq!(queued["started"], true, "{queued}");
-    resume();
-    // The queued circle runs after the spliced one, then the daemon holds its end.
+    // Trajectory 11 runs on untouched and ends; the daemon then holds its end.
     let ran = tdcim_tests::wait_until(Duration::from_secs(60), || {
-        let log = daemon.stderr();
-        log.find("queued trajectory 13 took over")
-            .is_some_and(|at| log[at..].contains("Running -> Ready"))
+        daemon.stderr().contains("Running -> Ready")
     });
-    assert!(ran, "queued trajectory did not run: {}", daemon.stderr());
+    assert!(ran, "trajectory 11 did not end: {}", daemon.stderr());
+    let log = daemon.stderr();
+    assert!(
+        !log.contains("spliced in") && !log.contains("took over"),
+        "{log}"
+    );
     let output = run(&["status", "--instance", &instance, "--json"]);
     let status: serde_json::Value = serde_json::from_slice(&output.stdout).expect("json");
-    assert_eq!(status["trajectory_id"], 13, "{status}");
+    assert_eq!(status["trajectory_id"], 11, "{status}");
     assert_eq!(status["state"], "ready", "{status}");
     daemon.signal(nix::sys::signal::Signal::SIGTERM);
     assert!(daemon.wait_timeout(Duration::from_secs(10)).is_some());

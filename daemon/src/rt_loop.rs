@@ -617,10 +617,12 @@ impl<P: PlantIo, C: Clock> RtLoop<P, C> {
         let gateway_drops = status.gateway_drops.load(Ordering::Relaxed);
         let (trajectory_id, trajectory_points) = self.motion.active_id();
         let reference = self.motion.reference();
+        let measurement_ns = self.measurement_ns();
         let frame = &mut self.record.frame;
         frame.cycle = cycle;
+        // Lockstep runs on the plant's clock: its recordings carry the simulated time.
         frame.monotonic_ns = if self.settings.lockstep {
-            timing.wake_ns
+            measurement_ns
         } else {
             self.next_deadline_ns
         };
@@ -646,7 +648,7 @@ impl<P: PlantIo, C: Clock> RtLoop<P, C> {
         frame.tau_nm[..n].copy_from_slice(&self.command.torque_nm[..n]);
         frame.hhat_nm[..n].copy_from_slice(&self.output.diag.hhat_nm[..n]);
         frame.eps[..n].copy_from_slice(&self.output.diag.eps_rad_s2[..n]);
-        self.record.measurement_time_ns = self.measurement_ns();
+        self.record.measurement_time_ns = measurement_ns;
         status.trajectory_id.store(trajectory_id, Ordering::Relaxed);
         status
             .trajectory_points

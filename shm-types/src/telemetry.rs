@@ -80,7 +80,9 @@ pub struct TelemetryFrame {
     pub header: FrameHeader,
     /// Cycle number; the first cycle is 1.
     pub cycle: u64,
-    /// `CLOCK_MONOTONIC` deadline (planned wake-up) of this cycle, ns.
+    /// `CLOCK_MONOTONIC` deadline (planned wake-up) of this cycle, ns; in lockstep
+    /// ([`TELEMETRY_FLAG_LOCKSTEP`]) the plant's simulated time of the measurement used
+    /// (`SensorFrame::sim_time_ns`), so that recordings carry the simulated clock.
     pub monotonic_ns: u64,
     /// `SensorFrame::seq` used in this cycle.
     pub sensor_seq: u64,

@@ -236,8 +236,8 @@ fn lockstep_scara_circle_is_bit_identical_to_offline() {
             "--instance",
             &instance("lockstep"),
             "watch",
-            "--duration",
-            "3s",
+            "--count",
+            "1",
             "--json",
         ])
         .output()
@@ -256,6 +256,39 @@ fn lockstep_scara_circle_is_bit_identical_to_offline() {
         named.contains("\"name\":\"shoulder\"") && named.contains("\"name\":\"elbow\""),
         "{named}"
     );
+    // A lockstep recording carries the simulated time: consecutive cycles are one 1 ms period
+    // apart, however fast the pair runs on the wall clock.
+    let recorded = dir.path().join("recorded.csv");
+    let record = std::process::Command::new(bin_dir().join("tdcim-client"))
+        .args([
+            "--instance",
+            &instance("lockstep"),
+            "record",
+            "--cycles",
+            "200",
+            "--out",
+        ])
+        .arg(&recorded)
+        .output()
+        .expect("run record");
+    assert!(
+        record.status.success(),
+        "{}",
+        String::from_utf8_lossy(&record.stderr)
+    );
+    let recorded = Csv::read(&recorded);
+    let (t_s, cycles) = (recorded.floats("t_s"), recorded.floats("cycle"));
+    assert_eq!(t_s.len(), 200);
+    for idx in 1..t_s.len() {
+        let periods = cycles[idx] - cycles[idx - 1];
+        assert!(
+            (t_s[idx] - t_s[idx - 1] - 1e-3 * periods).abs() < 1e-9,
+            "rows {} and {idx}: t_s {} then {} over {periods} cycles",
+            idx - 1,
+            t_s[idx - 1],
+            t_s[idx]
+        );
+    }
     stop(&mut pair.daemon);
     stop(&mut pair.plant);
 
