@@ -235,6 +235,9 @@ fn lockstep_scara_circle_is_bit_identical_to_offline() {
         .args([
             "--instance",
             &instance("lockstep"),
+            // A loaded machine may take seconds to answer: the default 2 s is for operators.
+            "--timeout-ms",
+            "30000",
             "watch",
             "--count",
             "1",
@@ -263,6 +266,8 @@ fn lockstep_scara_circle_is_bit_identical_to_offline() {
         .args([
             "--instance",
             &instance("lockstep"),
+            "--timeout-ms",
+            "30000",
             "record",
             "--cycles",
             "200",

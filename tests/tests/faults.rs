@@ -1164,7 +1164,7 @@ fn a_client_started_at_the_ready_line_is_served() {
         daemon.stderr()
     );
     let output = std::process::Command::new(bin_dir().join("tdcim-client"))
-        .args(["status", "--instance", &instance])
+        .args(["status", "--instance", &instance, "--timeout-ms", "30000"])
         .current_dir(workspace_root())
         .output()
         .unwrap();
