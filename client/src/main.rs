@@ -96,6 +96,15 @@ enum Command {
     Plot(PlotArgs),
     /// Run the paper's SCARA circle with TDC and TDCIM over shared memory and compare.
     Demo(demo::DemoArgs),
+    /// Print shell completions to stdout (e.g. `tdcim-client completions bash >
+    /// ~/.local/share/bash-completion/completions/tdcim-client`; the Debian package installs them).
+    Completions {
+        /// bash, zsh, fish, elvish or powershell.
+        shell: clap_complete::Shell,
+    },
+    /// Print the man page (roff) to stdout (the Debian package installs it).
+    #[command(hide = true)]
+    Man,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -315,6 +324,9 @@ struct PlotArgs {
 
 fn main() {
     let cli = Cli::parse();
+    if let Command::Completions { .. } | Command::Man = &cli.command {
+        std::process::exit(print_shell_file(&cli.command));
+    }
     let json = cli.json;
     // Before any other iceoryx2 call: join the tdcim domain (root path, prefix).
     if let Err(error) = tdcim_shm_types::setup_domain() {
@@ -339,12 +351,32 @@ fn main() {
     std::process::exit(code);
 }
 
+/// `completions` and `man`: writes them to stdout; the exit status.
+fn print_shell_file(command: &Command) -> i32 {
+    use clap::CommandFactory;
+    let mut stdout = std::io::stdout();
+    match command {
+        Command::Completions { shell } => {
+            clap_complete::generate(*shell, &mut Cli::command(), "tdcim-client", &mut stdout);
+            EXIT_OK
+        }
+        _ => match clap_mangen::Man::new(Cli::command()).render(&mut stdout) {
+            Ok(()) => EXIT_OK,
+            Err(error) => {
+                tdcim_client::warnln!("tdcim-client: writing the man page: {error}");
+                exit::EXIT_FAILURE
+            }
+        },
+    }
+}
+
 fn run(cli: Cli) -> anyhow::Result<()> {
     let timeout = Duration::from_millis(cli.timeout_ms);
     let instance = cli.instance.as_str();
     let json = cli.json;
     let connect = || Daemon::connect(instance, timeout);
     match cli.command {
+        Command::Completions { .. } | Command::Man => Ok(()),
         Command::Gen(args) => gen_command(&args, json),
         Command::Check(args) => check_command(&args, instance, timeout, json),
         Command::Upload(args) => upload_command(&args, &mut connect()?, json),

@@ -58,6 +58,15 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Print shell completions to stdout (e.g. `tdcimd completions bash >
+    /// ~/.local/share/bash-completion/completions/tdcimd`; the Debian package installs them).
+    Completions {
+        /// bash, zsh, fish, elvish or powershell.
+        shell: clap_complete::Shell,
+    },
+    /// Print the man page (roff) to stdout (the Debian package installs it).
+    #[command(hide = true)]
+    Man,
     /// Validate a configuration file and exit (0: valid).
     CheckConfig {
         /// The file.
@@ -97,6 +106,9 @@ fn main() {
         builder.init();
     }
     // Before any other iceoryx2 call: join the tdcim domain (root path, prefix).
+    if let Some(Command::Completions { .. } | Command::Man) = &cli.command {
+        std::process::exit(print_shell_file(cli.command.as_ref()));
+    }
     if let Err(error) = tdcim_shm_types::setup_domain() {
         eprintln!("tdcimd: error: {error}");
         std::process::exit(1);
@@ -112,6 +124,7 @@ fn main() {
         Some(Command::Doctor { json, config }) => {
             std::process::exit(tdcimd::doctor::run(*json, config.as_deref()))
         }
+        Some(Command::Completions { .. } | Command::Man) => {}
         None => {
             // Once, on stderr (the journal under systemd), whatever RUST_LOG filters.
             if let Err(error) = run_daemon(&cli) {
@@ -119,6 +132,25 @@ fn main() {
                 std::process::exit(1);
             }
         }
+    }
+}
+
+/// `completions` and `man`: writes them to stdout; the exit status.
+fn print_shell_file(command: Option<&Command>) -> i32 {
+    use clap::CommandFactory;
+    let mut stdout = std::io::stdout();
+    match command {
+        Some(Command::Completions { shell }) => {
+            clap_complete::generate(*shell, &mut Cli::command(), "tdcimd", &mut stdout);
+            0
+        }
+        _ => match clap_mangen::Man::new(Cli::command()).render(&mut stdout) {
+            Ok(()) => 0,
+            Err(error) => {
+                eprintln!("tdcimd: error: writing the man page: {error}");
+                1
+            }
+        },
     }
 }
 

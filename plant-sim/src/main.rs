@@ -28,6 +28,15 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Print shell completions to stdout (e.g. `tdcim-plant-sim completions bash >
+    /// ~/.local/share/bash-completion/completions/tdcim-plant-sim`; the Debian package installs them).
+    Completions {
+        /// bash, zsh, fish, elvish or powershell.
+        shell: clap_complete::Shell,
+    },
+    /// Print the man page (roff) to stdout (the Debian package installs it).
+    #[command(hide = true)]
+    Man,
     /// Run one controller on a scenario, in one process, as fast as the CPU allows.
     Offline {
         /// Scenario file (TOML), e.g. scenarios/paper-scara-circle.toml.
@@ -175,11 +184,15 @@ fn parse_kind(text: &str) -> Result<ControllerKind, String> {
 fn main() {
     let cli = Cli::parse();
     // Before any other iceoryx2 call: join the tdcim domain (root path, prefix).
+    if let Command::Completions { .. } | Command::Man = &cli.command {
+        std::process::exit(print_shell_file(&cli.command));
+    }
     if let Err(error) = tdcim_shm_types::setup_domain() {
         eprintln!("tdcim-plant-sim: error: {error}");
         std::process::exit(1);
     }
     let result = match cli.command {
+        Command::Completions { .. } | Command::Man => Ok(()),
         Command::Offline {
             scenario,
             controller,
@@ -528,4 +541,23 @@ fn run_inertia(path: &std::path::Path, limits: Option<Vec<f64>>, json: bool) -> 
         );
     }
     Ok(())
+}
+
+/// `completions` and `man`: writes them to stdout; the exit status.
+fn print_shell_file(command: &Command) -> i32 {
+    use clap::CommandFactory;
+    let mut stdout = std::io::stdout();
+    match command {
+        Command::Completions { shell } => {
+            clap_complete::generate(*shell, &mut Cli::command(), "tdcim-plant-sim", &mut stdout);
+            0
+        }
+        _ => match clap_mangen::Man::new(Cli::command()).render(&mut stdout) {
+            Ok(()) => 0,
+            Err(error) => {
+                eprintln!("tdcim-plant-sim: error: writing the man page: {error}");
+                1
+            }
+        },
+    }
 }
