@@ -411,6 +411,7 @@ pub fn run(args: &DemoArgs, instance: &str, json: bool, timeout: Duration) -> an
             bail!("interrupted");
         }
         let csv = args.out_dir.join(format!("demo-{label}.csv"));
+        let (subscribed_tx, subscribed_rx) = std::sync::mpsc::channel();
         let recorder = {
             let instance = instance.clone();
             let csv = csv.clone();
@@ -428,11 +429,17 @@ pub fn run(args: &DemoArgs, instance: &str, json: bool, timeout: Duration) -> an
                         silence_timeout: Duration::from_secs(5),
                         start_timeout: Duration::from_secs(30),
                     },
+                    || {
+                        // The receiver waits below; if it is gone the demo is ending anyway.
+                        let _ = subscribed_tx.send(());
+                        Ok(())
+                    },
                 )
             })
         };
-        // Give the subscriber a moment to attach before the motion starts.
-        std::thread::sleep(Duration::from_millis(200));
+        // The motion starts once the recorder's subscriber exists (it records every frame
+        // published after that); a recorder that failed to subscribe reports why below.
+        let _ = subscribed_rx.recv();
         let id = 100 + controller;
         daemon.upload(&trajectory, id, 0)?;
         let mut start = ClientRequest::new(RequestKind::Start, 0, 0);

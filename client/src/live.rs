@@ -59,15 +59,18 @@ pub struct RecordSummary {
     pub ended_by: String,
 }
 
-/// Records the telemetry of `instance` into `out`.
+/// Records the telemetry of `instance` into `out`. `subscribed` runs once the subscriber
+/// exists (every frame published after it returns is recorded): the place to start a motion.
 pub fn record(
     instance: &str,
     out: &Path,
     joint_names: &[String],
     stop: RecordStop,
+    subscribed: impl FnOnce() -> anyhow::Result<()>,
 ) -> anyhow::Result<RecordSummary> {
     let node = client_node("tdcim-client-record", true)?;
     let source = TelemetrySource::open(&node, instance)?;
+    subscribed()?;
     let mut sink = open_sink(out, joint_names)?;
     let mut gaps = GapCounter::default();
     let mut summary = RecordSummary {

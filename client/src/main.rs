@@ -43,8 +43,9 @@ use crate::trajfile::{Format, Target, TrajFile};
                   2 rejected input, 3 daemon unreachable."
 )]
 struct Cli {
-    /// Daemon instance (service prefix; empty for the default instance).
-    #[arg(long, global = true, default_value = "")]
+    /// Daemon instance (service prefix; empty for the default instance; also from
+    /// $TDCIM_INSTANCE).
+    #[arg(long, global = true, default_value = "", env = "TDCIM_INSTANCE")]
     instance: String,
     /// Print machine-readable JSON instead of text.
     #[arg(long, global = true)]
@@ -81,7 +82,12 @@ enum Command {
     /// Reset a fault (back to ready, holding).
     Reset,
     /// Print the daemon's status.
-    Status,
+    Status {
+        /// Wait up to this long for a daemon to answer and leave init (for scripts that start
+        /// one: `tdcimd ... & tdcim-client status --wait 30s`).
+        #[arg(long, value_parser = options::duration, allow_negative_numbers = true)]
+        wait: Option<Duration>,
+    },
     /// Change controller parameters (bumpless switch in the daemon).
     SetParams(SetParamsArgs),
     /// Stream setpoints (t, q[, qd]) from a file or stdin (`-`) to the daemon.
@@ -278,6 +284,10 @@ struct RecordArgs {
     /// Output: .mcap (Foxglove, PlotJuggler) or .csv.
     #[arg(long)]
     out: PathBuf,
+    /// Send Start (the committed or loaded trajectory) once recording, so that the whole
+    /// motion is in the file: `record --out run.mcap --start --until-idle`.
+    #[arg(long)]
+    start: bool,
     /// Daemon time to record (frame deadlines; in lockstep the simulated time), e.g. 10s,
     /// 500ms; default until Ctrl-C.
     #[arg(long, value_parser = options::duration, allow_negative_numbers = true)]
@@ -370,6 +380,33 @@ fn print_shell_file(command: &Command) -> i32 {
     }
 }
 
+/// `status --wait`: the first status of a daemon past init, retrying every 100 ms for `wait`;
+/// after that the last error (no daemon: exit 3) or a refusal naming the state.
+fn wait_for_daemon(
+    connect: &dyn Fn() -> anyhow::Result<Daemon>,
+    wait: Duration,
+) -> anyhow::Result<StatusReport> {
+    let give_up = Instant::now() + wait;
+    loop {
+        let attempt = connect().and_then(|mut daemon| daemon.status());
+        let last_error = match attempt {
+            Ok(status) if status.state != tdcim_shm_types::STATE_INIT => return Ok(status),
+            Ok(_) => anyhow::Error::new(Failure {
+                code: exit::EXIT_FAILURE,
+                message: format!(
+                    "tdcimd answered but is still in init after {:.1} s",
+                    wait.as_secs_f64()
+                ),
+            }),
+            Err(error) => error,
+        };
+        if Instant::now() >= give_up {
+            return Err(last_error);
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
 fn run(cli: Cli) -> anyhow::Result<()> {
     let timeout = Duration::from_millis(cli.timeout_ms);
     let instance = cli.instance.as_str();
@@ -424,8 +461,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
             Ok(())
         }
-        Command::Status => {
-            let status = connect()?.status()?;
+        Command::Status { wait } => {
+            let status = match wait {
+                None => connect()?.status()?,
+                Some(wait) => wait_for_daemon(&connect, wait)?,
+            };
             report(json, status_json(&status), &status_text(&status));
             Ok(())
         }
@@ -464,6 +504,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     tail_cycles: args.tail,
                     silence_timeout: args.silence_timeout,
                     start_timeout: Duration::from_secs(3600),
+                },
+                || {
+                    if args.start {
+                        let request = ClientRequest::new(RequestKind::Start, 0, 0);
+                        connect()?.call_accepted(request)?;
+                    }
+                    Ok(())
                 },
             )?;
             let text = format!(

@@ -819,3 +819,21 @@ fn a_daemon_with_no_free_client_slot_is_busy_not_absent() {
         stderr(&output)
     );
 }
+
+/// `status --wait` retries until a daemon answers, then says none serves the instance (exit 3);
+/// the instance comes from `$TDCIM_INSTANCE` when `--instance` is not given.
+#[test]
+fn status_wait_gives_up_on_an_instance_nobody_serves() {
+    let instance = unique_instance("nobody");
+    let output = client()
+        .env("TDCIM_INSTANCE", &instance)
+        .args(["status", "--wait", "300ms"])
+        .output()
+        .expect("run tdcim-client");
+    assert_eq!(output.status.code(), Some(3), "{}", stderr(&output));
+    assert!(
+        stderr(&output).contains(&format!("no tdcimd serves `{instance}/tdcim/control`")),
+        "{}",
+        stderr(&output)
+    );
+}

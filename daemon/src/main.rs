@@ -45,8 +45,8 @@ struct Cli {
     /// Controller kind (overrides the config's controller.kind): tdc, tdcim or pd.
     #[arg(long, value_parser = parse_kind)]
     controller: Option<ControllerKind>,
-    /// Service prefix (overrides backend.instance).
-    #[arg(long)]
+    /// Service prefix (overrides backend.instance; also from $TDCIM_INSTANCE).
+    #[arg(long, env = "TDCIM_INSTANCE")]
     instance: Option<String>,
     /// Write every telemetry record to this CSV file (from the gateway thread).
     #[arg(long)]

@@ -93,8 +93,9 @@ enum Command {
         /// Lockstep: each command advances the simulated clock by exactly one period.
         #[arg(long)]
         lockstep: bool,
-        /// Service prefix, so that private instances run side by side (same as tdcimd's).
-        #[arg(long, default_value = "")]
+        /// Service prefix, so that private instances run side by side (same as tdcimd's; also
+        /// from $TDCIM_INSTANCE).
+        #[arg(long, default_value = "", env = "TDCIM_INSTANCE")]
         instance: String,
         /// Drive watchdog: torque off after this long without a command, ms.
         #[arg(long, default_value_t = 50)]

@@ -769,7 +769,7 @@ _tdcim__client() {
             return 0
             ;;
         tdcim__subcmd__client__subcmd__record)
-            opts="-h --out --duration --cycles --until-idle --tail --joints --silence-timeout --instance --json --timeout-ms --help"
+            opts="-h --out --start --duration --cycles --until-idle --tail --joints --silence-timeout --instance --json --timeout-ms --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -931,12 +931,16 @@ _tdcim__client() {
             return 0
             ;;
         tdcim__subcmd__client__subcmd__status)
-            opts="-h --instance --json --timeout-ms --help"
+            opts="-h --wait --instance --json --timeout-ms --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
             fi
             case "${prev}" in
+                --wait)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
                 --instance)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0

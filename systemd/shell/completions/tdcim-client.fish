@@ -24,7 +24,7 @@ function __fish_tdcim_client_using_subcommand
     contains -- $cmd[1] $argv
 end
 
-complete -c tdcim-client -n "__fish_tdcim_client_needs_command" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_needs_command" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_needs_command" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_needs_command" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_needs_command" -s h -l help -d 'Print help (see more with \'--help\')'
@@ -65,7 +65,7 @@ complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand gen" -l from -
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand gen" -l to -d 'p2p end per joint (rad)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand gen" -l q -d 'Hold positions per joint (rad)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand gen" -l duration -d 'Duration (s) of sine, p2p and hold' -r
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand gen" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand gen" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand gen" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand gen" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand gen" -s h -l help -d 'Print help (see more with \'--help\')'
@@ -73,7 +73,7 @@ complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand check" -l max-
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand check" -l max-acceleration -d 'Acceleration limit per joint (rad/s²), on top of the daemon\'s' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand check" -l joints -d 'Joint names the file\'s columns are mapped by, in the daemon\'s order (default: the daemon\'s own; given to upload or stream they must equal the daemon\'s)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand check" -l max-points -d 'With --joints (offline): the capacity to check against, points (default 8192, the daemon\'s default trajectory.max_points)' -r
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand check" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand check" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand check" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand check" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand check" -s h -l help -d 'Print help'
@@ -81,7 +81,7 @@ complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand upload" -l id 
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand upload" -l max-velocity -d 'Velocity limit per joint (rad/s; one value for all), on top of the daemon\'s' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand upload" -l max-acceleration -d 'Acceleration limit per joint (rad/s²), on top of the daemon\'s' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand upload" -l joints -d 'Joint names the file\'s columns are mapped by, in the daemon\'s order (default: the daemon\'s own; given to upload or stream they must equal the daemon\'s)' -r
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand upload" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand upload" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand upload" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand upload" -l queue -d 'Queue it in the daemon (`UPLOAD_FLAG_QUEUE`): it starts when the running trajectory ends (its first point must be that one\'s last), or at once if nothing runs'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand upload" -l splice -d 'Splice it onto the running trajectory (`UPLOAD_FLAG_SPLICE`): C2-continuous, at `trajectory.splice_lead_s` ahead of its clock (its first point must be near the running trajectory\'s position there), or at once if nothing runs'
@@ -89,31 +89,32 @@ complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand upload" -l sta
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand upload" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand upload" -s h -l help -d 'Print help'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand start" -l id -d 'Trajectory id (0: the committed one)' -r
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand start" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand start" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand start" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand start" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand start" -s h -l help -d 'Print help'
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand stop" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand stop" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand stop" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand stop" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand stop" -s h -l help -d 'Print help'
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand hold" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand hold" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand hold" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand hold" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand hold" -s h -l help -d 'Print help'
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand resume" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand resume" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand resume" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand resume" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand resume" -s h -l help -d 'Print help'
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand estop" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand estop" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand estop" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand estop" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand estop" -s h -l help -d 'Print help'
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand reset" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand reset" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand reset" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand reset" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand reset" -s h -l help -d 'Print help'
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand status" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand status" -l wait -d 'Wait up to this long for a daemon to answer and leave init (for scripts that start one: `tdcimd ... & tdcim-client status --wait 30s`)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand status" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand status" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand status" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand status" -s h -l help -d 'Print help'
@@ -123,24 +124,24 @@ complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand set-params" -l
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand set-params" -l torque-limit -d 'Torque limit per joint (Nm; inf for none)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand set-params" -l tde-cutoff -d 'Delay-estimate low-pass cut-off (Hz; 0 disables it)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand set-params" -l controller -d 'Controller: tdc, tdcim or pd' -r
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand set-params" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand set-params" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand set-params" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand set-params" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand set-params" -s h -l help -d 'Print help'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand stream" -l rate -d 'Send rate (Hz): the file is resampled through its spline at this rate (default: the file\'s own points at their times)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand stream" -l joints -d 'Joint names of the columns, in the daemon\'s order (default: the daemon\'s own; if given they must equal the daemon\'s)' -r
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand stream" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand stream" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand stream" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand stream" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand stream" -s h -l help -d 'Print help'
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand dump" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand dump" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand dump" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand dump" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand dump" -s h -l help -d 'Print help'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand watch" -l joints -d 'Joint names for the display (default: the daemon\'s, from its status answer)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand watch" -l duration -d 'Stop after this long (default: until Ctrl-C)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand watch" -l count -d 'Stop after this many snapshots that show telemetry (one every 100 ms)' -r
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand watch" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand watch" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand watch" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand watch" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand watch" -s h -l help -d 'Print help'
@@ -150,8 +151,9 @@ complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand record" -l cyc
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand record" -l tail -d 'Cycles kept after the motion with --until-idle' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand record" -l joints -d 'Joint names for the columns (default: the daemon\'s, from its status answer)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand record" -l silence-timeout -d 'Give up when no frame arrives for this long' -r
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand record" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand record" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand record" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand record" -l start -d 'Send Start (the committed or loaded trajectory) once recording, so that the whole motion is in the file: `record --out run.mcap --start --until-idle`'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand record" -l until-idle -d 'Stop once a motion has run and the daemon is back to ready (plus --tail cycles)'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand record" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand record" -s h -l help -d 'Print help'
@@ -159,7 +161,7 @@ complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand plot" -l out -
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand plot" -l labels -d 'Legend labels, one per run (default: file stems)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand plot" -l links -d 'Link lengths l1,l2 for the XY path (m)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand plot" -l title -d 'Figure title' -r
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand plot" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand plot" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand plot" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand plot" -l no-xy -d 'Skip the XY panels even for 2 joints'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand plot" -l json -d 'Print machine-readable JSON instead of text'
@@ -168,16 +170,16 @@ complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand demo" -l scena
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand demo" -l config -d 'Daemon configuration (default: daemon/config/paper-scara.toml)' -r -F
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand demo" -l out-dir -d 'Output directory for recordings and plots' -r -F
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand demo" -l rate -d 'Knots per second of the uploaded circle' -r
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand demo" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand demo" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand demo" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand demo" -l lockstep -d 'Lockstep instead of real time (deterministic, faster than real time)'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand demo" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand demo" -s h -l help -d 'Print help'
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand completions" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand completions" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand completions" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand completions" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand completions" -s h -l help -d 'Print help'
-complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand man" -l instance -d 'Daemon instance (service prefix; empty for the default instance)' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand man" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand man" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand man" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand man" -s h -l help -d 'Print help'

@@ -49,7 +49,7 @@ complete -c tdcim-plant-sim -n "__fish_tdcim_plant_sim_using_subcommand tune" -s
 complete -c tdcim-plant-sim -n "__fish_tdcim_plant_sim_using_subcommand inertia" -l limits -d 'Evaluate over this box on every joint, rad (`min,max`, e.g. the configuration\'s `position_limit_rad`) instead of the trajectory\'s workspace' -r
 complete -c tdcim-plant-sim -n "__fish_tdcim_plant_sim_using_subcommand inertia" -l json -d 'Print the report as JSON'
 complete -c tdcim-plant-sim -n "__fish_tdcim_plant_sim_using_subcommand inertia" -s h -l help -d 'Print help'
-complete -c tdcim-plant-sim -n "__fish_tdcim_plant_sim_using_subcommand serve" -l instance -d 'Service prefix, so that private instances run side by side (same as tdcimd\'s)' -r
+complete -c tdcim-plant-sim -n "__fish_tdcim_plant_sim_using_subcommand serve" -l instance -d 'Service prefix, so that private instances run side by side (same as tdcimd\'s; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-plant-sim -n "__fish_tdcim_plant_sim_using_subcommand serve" -l watchdog-ms -d 'Drive watchdog: torque off after this long without a command, ms' -r
 complete -c tdcim-plant-sim -n "__fish_tdcim_plant_sim_using_subcommand serve" -l sample-lead-us -d 'Real time (iceoryx2): sample this long before the daemon\'s next cycle is due, us' -r
 complete -c tdcim-plant-sim -n "__fish_tdcim_plant_sim_using_subcommand serve" -l rtt-json -d 'Lockstep: write sensor -> command round-trip statistics (ns: p50, p99, p999, max, mean, n) to this JSON file at exit' -r -F

@@ -27,7 +27,7 @@ end
 complete -c tdcimd -n "__fish_tdcimd_needs_command" -l config -d 'Configuration file' -r -F
 complete -c tdcimd -n "__fish_tdcimd_needs_command" -l trajectory -d 'Run the [trajectory] of this plant-sim scenario, with its [controller] gains' -r -F
 complete -c tdcimd -n "__fish_tdcimd_needs_command" -l controller -d 'Controller kind (overrides the config\'s controller.kind): tdc, tdcim or pd' -r
-complete -c tdcimd -n "__fish_tdcimd_needs_command" -l instance -d 'Service prefix (overrides backend.instance)' -r
+complete -c tdcimd -n "__fish_tdcimd_needs_command" -l instance -d 'Service prefix (overrides backend.instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcimd -n "__fish_tdcimd_needs_command" -l telemetry-csv -d 'Write every telemetry record to this CSV file (from the gateway thread)' -r -F
 complete -c tdcimd -n "__fish_tdcimd_needs_command" -l lockstep -d 'Lockstep with the plant\'s simulated clock: no sleeping, one period per command'
 complete -c tdcimd -n "__fish_tdcimd_needs_command" -l no-autostart -d 'With --trajectory: load it but wait for a Start request instead of starting at once'
