@@ -71,6 +71,24 @@ pub struct PlantPorts {
     attributes: Vec<(String, String)>,
 }
 
+/// When the first "waiting for the plant" line comes, and then how often.
+const WAIT_REPORT_FIRST: Duration = Duration::from_secs(2);
+const WAIT_REPORT_PERIOD: Duration = Duration::from_secs(5);
+
+/// Why a plant service does not open yet, for the operator.
+fn open_reason(error: PublishSubscribeOpenError) -> &'static str {
+    match error {
+        PublishSubscribeOpenError::DoesNotExist => "does not exist (no plant has created it)",
+        PublishSubscribeOpenError::HangsInCreation => {
+            "hangs in creation (a creator died half-way, or a peer built with other iceoryx2 \
+             permissions: docs/iceoryx2-version.md)"
+        }
+        PublishSubscribeOpenError::IsMarkedForDestruction => "is being removed",
+        PublishSubscribeOpenError::ServiceInCorruptedState => "is in a corrupted state",
+        _ => "cannot be opened yet",
+    }
+}
+
 fn retryable(error: PublishSubscribeOpenError) -> bool {
     matches!(
         error,
@@ -113,6 +131,7 @@ impl PlantPorts {
             .create::<ipc::Service>()
             .map_err(|error| iox("create node", error))?;
         let started = Instant::now();
+        let mut next_report = started + WAIT_REPORT_FIRST;
         let (sensor_service, command_service) = loop {
             let sensor = node
                 .service_builder(&sensor_name)
@@ -122,12 +141,29 @@ impl PlantPorts {
                 .service_builder(&command_name)
                 .publish_subscribe::<CommandFrame>()
                 .open();
-            match (sensor, command) {
+            let why = match (sensor, command) {
                 (Ok(sensor), Ok(command)) => break (sensor, command),
                 (Err(error), _) | (_, Err(error)) if !retryable(error) => {
                     return Err(iox("open the plant's services", error));
                 }
-                _ => {}
+                (Err(error), _) => format!("`{}`: {}", sensor_name.as_str(), open_reason(error)),
+                (_, Err(error)) => format!("`{}`: {}", command_name.as_str(), open_reason(error)),
+            };
+            // Never a silent wait: say what is missing, and why, every few seconds.
+            if Instant::now() >= next_report {
+                next_report += WAIT_REPORT_PERIOD;
+                tracing::warn!(
+                    "waiting {:.0} s for the plant's services ({why}); is `tdcim-plant-sim serve` \
+                     running with --instance `{instance}`? {}",
+                    started.elapsed().as_secs_f64(),
+                    match timeout {
+                        Some(timeout) => format!(
+                            "giving up after backend.open_timeout_s = {}",
+                            timeout.as_secs_f64()
+                        ),
+                        None => "backend.open_timeout_s = 0: waiting forever".to_string(),
+                    }
+                );
             }
             if cancel.load(Ordering::Relaxed) {
                 return Err(BackendError::Cancelled);

@@ -260,8 +260,14 @@ pub struct BackendSection {
     #[serde(default)]
     pub instance: String,
     /// How long to wait for the plant's services at start, s (0: forever).
-    #[serde(default)]
+    #[serde(default = "default_open_timeout_s")]
     pub open_timeout_s: f64,
+}
+
+/// A minute: long enough for a plant started after the daemon (a unit ordering), short enough
+/// that a daemon waiting for a plant that never comes ends (systemd restarts it).
+fn default_open_timeout_s() -> f64 {
+    60.0
 }
 
 fn default_backend() -> BackendKind {
@@ -283,7 +289,7 @@ impl Default for BackendSection {
             enable_timeout_ms: crate::can_backend::default_enable_timeout_ms(),
             axes: Vec::new(),
             instance: String::new(),
-            open_timeout_s: 0.0,
+            open_timeout_s: default_open_timeout_s(),
         }
     }
 }

@@ -201,3 +201,41 @@ fn a_non_root_user_records_to_its_state_directory_and_is_told_where() {
     );
     assert!(expected_dir.is_dir());
 }
+
+/// A daemon whose plant never comes does not wait silently: it says which service it waits
+/// for and why, every few seconds, and gives up after `backend.open_timeout_s` with an error.
+#[test]
+fn a_daemon_without_its_plant_says_what_it_waits_for_and_gives_up() {
+    let dir = TempDir::new("noplant");
+    let instance = format!("noplant{}", std::process::id());
+    let config = dir.path().join("tdcimd.toml");
+    let text = std::fs::read_to_string(workspace_root().join("daemon/config/paper-scara.toml"))
+        .unwrap()
+        .replace(
+            "kind = \"iceoryx2\"\n",
+            "kind = \"iceoryx2\"\nopen_timeout_s = 5\n",
+        );
+    std::fs::write(&config, text).unwrap();
+    let output = Command::new(bin_dir().join("tdcimd"))
+        .arg("--config")
+        .arg(&config)
+        .args(["--instance", &instance])
+        .env("RUST_LOG", "info")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "{stderr}");
+    let waiting = format!(
+        " s for the plant's services (`{instance}/tdcim/sensor`: does not exist (no plant has \
+         created it)); is `tdcim-plant-sim serve` running with --instance `{instance}`? giving \
+         up after backend.open_timeout_s = 5"
+    );
+    assert!(stderr.contains(&waiting), "no waiting line:\n{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "the plant's services `{instance}/tdcim/sensor` did not appear within the open \
+             timeout"
+        )),
+        "{stderr}"
+    );
+}
