@@ -421,6 +421,7 @@ pub fn run(args: &DemoArgs, instance: &str, json: bool, timeout: Duration) -> an
                     &instance,
                     &csv,
                     &joints,
+                    None,
                     RecordStop {
                         duration: None,
                         cycles: None,

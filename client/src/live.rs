@@ -6,6 +6,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
+use tdcim_control::trajectory::PlanarArm2;
 use tdcim_shm_types::*;
 
 use crate::channel::client_node;
@@ -65,13 +66,14 @@ pub fn record(
     instance: &str,
     out: &Path,
     joint_names: &[String],
+    arm: Option<PlanarArm2>,
     stop: RecordStop,
     subscribed: impl FnOnce() -> anyhow::Result<()>,
 ) -> anyhow::Result<RecordSummary> {
     let node = client_node("tdcim-client-record", true)?;
     let source = TelemetrySource::open(&node, instance)?;
     subscribed()?;
-    let mut sink = open_sink(out, joint_names)?;
+    let mut sink = open_sink(out, joint_names, arm)?;
     let mut gaps = GapCounter::default();
     let mut summary = RecordSummary {
         out: out.display().to_string(),

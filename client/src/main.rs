@@ -9,6 +9,7 @@
 #![forbid(unsafe_code)]
 
 mod demo;
+mod foxglove;
 mod live;
 mod plot;
 mod telemetry;
@@ -98,6 +99,9 @@ enum Command {
     Watch(WatchArgs),
     /// Record every telemetry cycle to MCAP (.mcap) or CSV.
     Record(RecordArgs),
+    /// Serve the live telemetry to Foxglove (WebSocket, foxglove.sdk.v1), with the
+    /// channels `record --out x.mcap` writes.
+    Foxglove(FoxgloveArgs),
     /// Plot run CSVs: tracking error, torque, and the SCARA XY path.
     Plot(PlotArgs),
     /// Run the paper's SCARA circle with TDC and TDCIM over shared memory and compare.
@@ -307,6 +311,42 @@ struct RecordArgs {
     /// Give up when no frame arrives for this long.
     #[arg(long, default_value = "3s", value_parser = options::duration, allow_negative_numbers = true)]
     silence_timeout: Duration,
+    /// Link lengths l1,l2 (m) of the MCAP's SCARA tool path (/tdcim/tool, two joints or more;
+    /// the daemon does not report its kinematics): default the paper's SCARA, as in
+    /// scenarios/paper-scara-circle.toml.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.35, 0.2],
+          value_parser = options::positive, allow_negative_numbers = true)]
+    links: Vec<f64>,
+}
+
+#[derive(Args)]
+struct FoxgloveArgs {
+    /// TCP port of the WebSocket server (0: any free port, said at start).
+    #[arg(long, default_value_t = 8765)]
+    port: u16,
+    /// Address to listen on (127.0.0.1: this machine only; 0.0.0.0 to let others connect).
+    #[arg(long, default_value = "127.0.0.1")]
+    host: String,
+    /// Joint names (default: the daemon's).
+    #[arg(long, value_delimiter = ',')]
+    joints: Option<Vec<String>>,
+    /// Link lengths l1,l2 (m) of the SCARA tool path (/tdcim/tool, two joints or more; the
+    /// daemon does not report its kinematics): default the paper's SCARA, as in
+    /// scenarios/paper-scara-circle.toml.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.35, 0.2],
+          value_parser = options::positive, allow_negative_numbers = true)]
+    links: Vec<f64>,
+}
+
+/// The arm of `--links l1,l2` (clap checks that each length is a number > 0).
+fn arm_of(links: &[f64]) -> anyhow::Result<tdcim_control::trajectory::PlanarArm2> {
+    match *links {
+        [link1_m, link2_m] => Ok(tdcim_control::trajectory::PlanarArm2 { link1_m, link2_m }),
+        _ => Err(fail_rejected(format!(
+            "--links: {} lengths given, expected two: l1,l2 (m)",
+            links.len()
+        ))),
+    }
 }
 
 #[derive(Args)]
@@ -488,7 +528,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             live::watch(instance, &names, stop, json)
         }
+        Command::Foxglove(args) => {
+            let arm = arm_of(&args.links)?;
+            let names = match args.joints {
+                Some(names) => names,
+                None => DaemonInfo::ask(&mut connect()?)?.joints,
+            };
+            foxglove::serve(instance, &args.host, args.port, &names, Some(arm))
+        }
         Command::Record(args) => {
+            let arm = arm_of(&args.links)?;
             let names = match args.joints {
                 Some(names) => names,
                 None => DaemonInfo::ask(&mut connect()?)?.joints,
@@ -497,6 +546,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 instance,
                 &args.out,
                 &names,
+                Some(arm),
                 live::RecordStop {
                     duration: args.duration,
                     cycles: args.cycles,

@@ -526,7 +526,7 @@ fn draw_cartesian_error(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::telemetry::{CsvSink, FrameSink, GapCounter, McapSink};
+    use crate::telemetry::{CsvSink, FrameSink, GapCounter, McapSink, Topics};
     use tdcim_shm_types::TelemetryFrame;
 
     /// Frames as the daemon sends them: joint values that differ per joint and cycle.
@@ -561,7 +561,8 @@ mod tests {
         let names = vec!["shoulder".to_string(), "elbow".to_string()];
         let frames = frames(2);
         let mut mcap_bytes = std::io::Cursor::new(Vec::new());
-        let mut mcap = Box::new(McapSink::new(&mut mcap_bytes, &names).expect("mcap"));
+        let mut mcap =
+            Box::new(McapSink::new(&mut mcap_bytes, Topics::new(&names, None)).expect("mcap"));
         record(mcap.as_mut(), &frames);
         mcap.finish(&GapCounter::default()).expect("finish");
         let mut csv_bytes = Vec::new();

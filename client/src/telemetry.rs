@@ -2,6 +2,9 @@
 //! numbers (drops are counted and reported, never silent), and the recorders: CSV with the
 //! columns of `tdcim-plant-sim offline --out` (then the daemon's own), and MCAP with a JSON
 //! schema (`jsonschema` encoding, JSON messages) that Foxglove and PlotJuggler open.
+//! [`Topics`] defines the channels, their schemas and messages once, for the MCAP recorder
+//! and the live Foxglove server (`foxglove.rs`), so a recording and a live session look the
+//! same.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -13,6 +16,7 @@ use anyhow::Context;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use serde_json::{Map, Value, json};
+use tdcim_control::trajectory::PlanarArm2;
 use tdcim_shm_types::telemetry_csv::{
     self, DAEMON_COLUMNS, JOINT_COLUMNS, TRAJECTORY_COLUMNS, Tail,
 };
@@ -27,6 +31,12 @@ pub const MCAP_TOPIC: &str = "/tdcim/telemetry";
 pub const MCAP_SCHEMA_NAME: &str = "tdcim.Telemetry";
 /// MCAP channel metadata key: the joint names in the daemon's order, a JSON array.
 pub const MCAP_JOINT_NAMES_KEY: &str = "joint_names";
+/// Topic of the SCARA tool path (forward kinematics of the first two joints).
+pub const TOOL_TOPIC: &str = "/tdcim/tool";
+/// Schema name of the tool path messages.
+pub const TOOL_SCHEMA_NAME: &str = "tdcim.ToolPath";
+/// Tool channel metadata key: the link lengths `[l1, l2]` in m, a JSON array.
+pub const TOOL_LINKS_KEY: &str = "links_m";
 
 /// Columns after the per-joint ones (the daemon's own, then the reference's).
 fn tail_columns() -> impl Iterator<Item = &'static str> {
@@ -145,8 +155,13 @@ pub trait FrameSink {
     fn finish(self: Box<Self>, gaps: &GapCounter) -> anyhow::Result<()>;
 }
 
-/// Opens a recorder for `path`: `.mcap` is MCAP, anything else CSV.
-pub fn open_sink(path: &Path, joint_names: &[String]) -> anyhow::Result<Box<dyn FrameSink>> {
+/// Opens a recorder for `path`: `.mcap` is MCAP (with the tool path for `arm`), anything
+/// else CSV.
+pub fn open_sink(
+    path: &Path,
+    joint_names: &[String],
+    arm: Option<PlanarArm2>,
+) -> anyhow::Result<Box<dyn FrameSink>> {
     let file = File::create(path).with_context(|| {
         format!(
             "cannot create {} (does its directory exist?)",
@@ -155,7 +170,10 @@ pub fn open_sink(path: &Path, joint_names: &[String]) -> anyhow::Result<Box<dyn 
     })?;
     let writer = BufWriter::with_capacity(1 << 20, file);
     if path.extension().and_then(|ext| ext.to_str()) == Some("mcap") {
-        Ok(Box::new(McapSink::new(writer, joint_names)?))
+        Ok(Box::new(McapSink::new(
+            writer,
+            Topics::new(joint_names, arm),
+        )?))
     } else {
         Ok(Box::new(CsvSink::new(writer, joint_names)?))
     }
@@ -293,64 +311,171 @@ pub fn frame_json(frame: &TelemetryFrame, joint_names: &[String], t_s: f64) -> V
     })
 }
 
-/// The MCAP recorder.
-pub struct McapSink<W: Write + std::io::Seek> {
-    writer: mcap::Writer<'static, W>,
-    channel_id: u16,
+/// The JSON schema of one tool path message.
+pub fn tool_schema() -> Value {
+    let number = json!({"type": "number"});
+    json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": TOOL_SCHEMA_NAME,
+        "description": "The SCARA tool tip in the arm's base frame: measured (x_m, y_m) and \
+                        reference (x_des_m, y_des_m), forward kinematics of the first two joints",
+        "type": "object",
+        "properties": {
+            "t_s": number,
+            "cycle": {"type": "integer"},
+            "x_m": number,
+            "y_m": number,
+            "x_des_m": number,
+            "y_des_m": number,
+        },
+    })
+}
+
+/// One frame as the tool path message's JSON value.
+pub fn tool_json(frame: &TelemetryFrame, arm: &PlanarArm2, t_s: f64) -> Value {
+    let [x_m, y_m] = arm.forward([frame.q_rad[0], frame.q_rad[1]]);
+    let [x_des_m, y_des_m] = arm.forward([frame.q_des_rad[0], frame.q_des_rad[1]]);
+    json!({
+        "t_s": t_s,
+        "cycle": frame.cycle,
+        "x_m": x_m,
+        "y_m": y_m,
+        "x_des_m": x_des_m,
+        "y_des_m": y_des_m,
+    })
+}
+
+/// One channel of [`Topics`]: what an MCAP channel or a Foxglove advertisement carries.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TopicSpec {
+    /// Topic.
+    pub topic: &'static str,
+    /// Schema name.
+    pub schema_name: &'static str,
+    /// The JSON schema (`jsonschema` encoding; messages are `json`).
+    pub schema: Vec<u8>,
+    /// Channel metadata.
+    pub metadata: BTreeMap<String, String>,
+}
+
+/// The channels of a recording and of a live session, and the messages of each frame:
+/// [`MCAP_TOPIC`] always, [`TOOL_TOPIC`] when the daemon has two joints or more and link
+/// lengths are given.
+pub struct Topics {
     joint_names: Vec<String>,
-    sequence: u32,
+    arm: Option<PlanarArm2>,
     clock: Clock,
 }
 
-impl<W: Write + std::io::Seek> McapSink<W> {
-    /// Writes the header, schema and channel.
-    pub fn new(out: W, joint_names: &[String]) -> anyhow::Result<McapSink<W>> {
-        let mut writer = mcap::Writer::new(out).context("cannot start the MCAP file")?;
-        let schema = mcap::Schema {
-            name: MCAP_SCHEMA_NAME.to_string(),
-            encoding: "jsonschema".to_string(),
-            data: serde_json::to_vec(&mcap_schema(joint_names))?.into(),
-        };
-        let channel = mcap::Channel {
-            topic: MCAP_TOPIC.to_string(),
-            schema: Some(Arc::new(schema)),
-            message_encoding: "json".to_string(),
+impl Topics {
+    /// The channels for `joint_names`; the tool path with `arm` and at least two joints.
+    pub fn new(joint_names: &[String], arm: Option<PlanarArm2>) -> Topics {
+        Topics {
+            joint_names: joint_names.to_vec(),
+            arm: arm.filter(|_| joint_names.len() >= 2),
+            clock: Clock::default(),
+        }
+    }
+
+    /// The channels, in the order of [`Topics::messages`]'s indices.
+    pub fn specs(&self) -> anyhow::Result<Vec<TopicSpec>> {
+        let mut specs = vec![TopicSpec {
+            topic: MCAP_TOPIC,
+            schema_name: MCAP_SCHEMA_NAME,
+            schema: serde_json::to_vec(&mcap_schema(&self.joint_names))?,
             // The joints in the daemon's order (the JSON objects sort their keys): `plot`
             // reads them back in this order.
             metadata: BTreeMap::from([(
                 MCAP_JOINT_NAMES_KEY.to_string(),
-                serde_json::to_string(joint_names)?,
+                serde_json::to_string(&self.joint_names)?,
             )]),
-        };
-        let channel_id = writer
-            .add_channel(&channel)
-            .context("cannot add the MCAP channel")?;
+        }];
+        if let Some(arm) = &self.arm {
+            specs.push(TopicSpec {
+                topic: TOOL_TOPIC,
+                schema_name: TOOL_SCHEMA_NAME,
+                schema: serde_json::to_vec(&tool_schema())?,
+                metadata: BTreeMap::from([(
+                    TOOL_LINKS_KEY.to_string(),
+                    serde_json::to_string(&[arm.link1_m, arm.link2_m])?,
+                )]),
+            });
+        }
+        Ok(specs)
+    }
+
+    /// The messages of `frame`: `(index into specs, JSON bytes)`.
+    pub fn messages(&mut self, frame: &TelemetryFrame) -> anyhow::Result<Vec<(usize, Vec<u8>)>> {
+        let t_s = self.clock.t_s(frame);
+        let mut messages = vec![(
+            0,
+            serde_json::to_vec(&frame_json(frame, &self.joint_names, t_s))?,
+        )];
+        if let Some(arm) = &self.arm {
+            messages.push((1, serde_json::to_vec(&tool_json(frame, arm, t_s))?));
+        }
+        Ok(messages)
+    }
+}
+
+/// The MCAP recorder.
+pub struct McapSink<W: Write + std::io::Seek> {
+    writer: mcap::Writer<'static, W>,
+    channel_ids: Vec<u16>,
+    topics: Topics,
+    sequence: u32,
+}
+
+impl<W: Write + std::io::Seek> McapSink<W> {
+    /// Writes the header, the schemas and the channels of `topics`.
+    pub fn new(out: W, topics: Topics) -> anyhow::Result<McapSink<W>> {
+        let mut writer = mcap::Writer::new(out).context("cannot start the MCAP file")?;
+        let mut channel_ids = Vec::new();
+        for spec in topics.specs()? {
+            let schema = mcap::Schema {
+                name: spec.schema_name.to_string(),
+                encoding: "jsonschema".to_string(),
+                data: spec.schema.into(),
+            };
+            let channel = mcap::Channel {
+                topic: spec.topic.to_string(),
+                schema: Some(Arc::new(schema)),
+                message_encoding: "json".to_string(),
+                metadata: spec.metadata,
+            };
+            let channel_id = writer
+                .add_channel(&channel)
+                .with_context(|| format!("cannot add the MCAP channel {}", spec.topic))?;
+            channel_ids.push(channel_id);
+        }
         Ok(McapSink {
             writer,
-            channel_id,
-            joint_names: joint_names.to_vec(),
+            channel_ids,
+            topics,
             sequence: 0,
-            clock: Clock::default(),
         })
     }
 }
 
 impl<W: Write + std::io::Seek> FrameSink for McapSink<W> {
     fn write(&mut self, frame: &TelemetryFrame) -> anyhow::Result<()> {
-        let t_s = self.clock.t_s(frame);
-        let data = serde_json::to_vec(&frame_json(frame, &self.joint_names, t_s))?;
         self.sequence = self.sequence.wrapping_add(1);
-        self.writer
-            .write_to_known_channel(
-                &mcap::records::MessageHeader {
-                    channel_id: self.channel_id,
-                    sequence: self.sequence,
-                    log_time: frame.monotonic_ns,
-                    publish_time: frame.monotonic_ns,
-                },
-                &data,
-            )
-            .context("cannot write an MCAP message")?;
+        for (index, data) in self.topics.messages(frame)? {
+            let Some(&channel_id) = self.channel_ids.get(index) else {
+                anyhow::bail!("MCAP: no channel {index}");
+            };
+            self.writer
+                .write_to_known_channel(
+                    &mcap::records::MessageHeader {
+                        channel_id,
+                        sequence: self.sequence,
+                        log_time: frame.monotonic_ns,
+                        publish_time: frame.monotonic_ns,
+                    },
+                    &data,
+                )
+                .context("cannot write an MCAP message")?;
+        }
         Ok(())
     }
 
