@@ -314,8 +314,8 @@ struct RecordArgs {
     /// Link lengths l1,l2 (m) of the MCAP's SCARA tool path (/tdcim/tool, two joints or more;
     /// the daemon does not report its kinematics): default the paper's SCARA, as in
     /// scenarios/paper-scara-circle.toml.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.35, 0.2],
-          value_parser = options::positive, allow_negative_numbers = true)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_values_t = [0.35, 0.2],
+          value_parser = options::positive)]
     links: Vec<f64>,
 }
 
@@ -333,8 +333,8 @@ struct FoxgloveArgs {
     /// Link lengths l1,l2 (m) of the SCARA tool path (/tdcim/tool, two joints or more; the
     /// daemon does not report its kinematics): default the paper's SCARA, as in
     /// scenarios/paper-scara-circle.toml.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.35, 0.2],
-          value_parser = options::positive, allow_negative_numbers = true)]
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, default_values_t = [0.35, 0.2],
+          value_parser = options::positive)]
     links: Vec<f64>,
 }
 
