@@ -31,6 +31,9 @@ _tdcim__client() {
             tdcim__client,estop)
                 cmd="tdcim__client__subcmd__estop"
                 ;;
+            tdcim__client,foxglove)
+                cmd="tdcim__client__subcmd__foxglove"
+                ;;
             tdcim__client,gen)
                 cmd="tdcim__client__subcmd__gen"
                 ;;
@@ -91,6 +94,9 @@ _tdcim__client() {
             tdcim__client__subcmd__help,estop)
                 cmd="tdcim__client__subcmd__help__subcmd__estop"
                 ;;
+            tdcim__client__subcmd__help,foxglove)
+                cmd="tdcim__client__subcmd__help__subcmd__foxglove"
+                ;;
             tdcim__client__subcmd__help,gen)
                 cmd="tdcim__client__subcmd__help__subcmd__gen"
                 ;;
@@ -143,7 +149,7 @@ _tdcim__client() {
 
     case "${cmd}" in
         tdcim__client)
-            opts="-h -V --instance --json --timeout-ms --help --version gen check upload start stop hold resume estop reset status set-params stream dump watch record plot demo completions man help"
+            opts="-h -V --instance --json --timeout-ms --help --version gen check upload start stop hold resume estop reset status set-params stream dump watch record foxglove plot demo completions man help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 1 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -306,6 +312,44 @@ _tdcim__client() {
             COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
             return 0
             ;;
+        tdcim__subcmd__client__subcmd__foxglove)
+            opts="-h --port --host --joints --links --instance --json --timeout-ms --help"
+            if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
+                COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
+                return 0
+            fi
+            case "${prev}" in
+                --port)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --host)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --joints)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --links)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --instance)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --timeout-ms)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                *)
+                    COMPREPLY=()
+                    ;;
+            esac
+            COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
+            return 0
+            ;;
         tdcim__subcmd__client__subcmd__gen)
             opts="-h --out --rate --joints --center --radius --period --links --start-angle --elbow --amplitude --frequency --offset --from --to --q --duration --instance --json --timeout-ms --help circle sine p2p hold"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
@@ -393,7 +437,7 @@ _tdcim__client() {
             return 0
             ;;
         tdcim__subcmd__client__subcmd__help)
-            opts="gen check upload start stop hold resume estop reset status set-params stream dump watch record plot demo completions man help"
+            opts="gen check upload start stop hold resume estop reset status set-params stream dump watch record foxglove plot demo completions man help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -463,6 +507,20 @@ _tdcim__client() {
             return 0
             ;;
         tdcim__subcmd__client__subcmd__help__subcmd__estop)
+            opts=""
+            if [[ ${cur} == -* || ${COMP_CWORD} -eq 3 ]] ; then
+                COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
+                return 0
+            fi
+            case "${prev}" in
+                *)
+                    COMPREPLY=()
+                    ;;
+            esac
+            COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
+            return 0
+            ;;
+        tdcim__subcmd__client__subcmd__help__subcmd__foxglove)
             opts=""
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 3 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
@@ -769,7 +827,7 @@ _tdcim__client() {
             return 0
             ;;
         tdcim__subcmd__client__subcmd__record)
-            opts="-h --out --start --duration --cycles --until-idle --tail --joints --silence-timeout --instance --json --timeout-ms --help"
+            opts="-h --out --start --duration --cycles --until-idle --tail --joints --silence-timeout --links --instance --json --timeout-ms --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0
@@ -796,6 +854,10 @@ _tdcim__client() {
                     return 0
                     ;;
                 --silence-timeout)
+                    COMPREPLY=($(compgen -f "${cur}"))
+                    return 0
+                    ;;
+                --links)
                     COMPREPLY=($(compgen -f "${cur}"))
                     return 0
                     ;;
