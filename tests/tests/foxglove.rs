@@ -63,6 +63,9 @@ fn read_json(socket: &mut WebSocket<MaybeTlsStream<TcpStream>>) -> Value {
     }
 }
 
+/// A recorded MCAP channel: message encoding, schema name, schema bytes, metadata.
+type RecordedChannel = (String, String, Vec<u8>, BTreeMap<String, String>);
+
 /// An advertised channel: id, message encoding, schema name, encoding and text.
 #[derive(Debug)]
 struct Advertised {
@@ -162,7 +165,7 @@ fn foxglove_serves_the_daemon_s_telemetry_with_the_record_s_channels() {
     );
     let mcap_bytes = std::fs::read(&mcap_path).unwrap();
     let summary = mcap::read::Summary::read(&mcap_bytes).unwrap().unwrap();
-    let recorded: BTreeMap<String, (String, String, Vec<u8>, BTreeMap<String, String>)> = summary
+    let recorded: BTreeMap<String, RecordedChannel> = summary
         .channels
         .values()
         .map(|channel| {
