@@ -5,6 +5,7 @@
 
 use std::time::{Duration, Instant};
 
+use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::client::Client;
 use iceoryx2::prelude::*;
 use tdcim_shm_types::*;
@@ -30,6 +31,44 @@ pub struct Daemon {
     next_request_id: u32,
     timeout: Duration,
     instance: String,
+}
+
+/// A request sent by [`Daemon::send`] whose answer has not been read yet.
+pub struct Pending {
+    pending: PendingResponse<ipc::Service, ClientRequest, (), ClientResponse, ()>,
+    request_id: u32,
+    kind_name: &'static str,
+}
+
+/// `response` to `request` if the daemon accepted it; a rejection becomes an error naming the
+/// reason: exit 2 for a rejected request (bad argument, trajectory, sequence, capacity), exit 1
+/// for one refused in the daemon's current state (`invalid-state`: start while running, reset
+/// without a fault), for `busy` and for `internal`.
+pub fn accepted(
+    request: &ClientRequest,
+    response: ClientResponse,
+) -> anyhow::Result<ClientResponse> {
+    if response.is_accepted() {
+        return Ok(response);
+    }
+    let kind_name = RequestKind::from_u32(request.kind).map_or("?", RequestKind::name);
+    if response.reject_code == REJECT_BUSY {
+        return Err(fail_busy(format!(
+            "tdcimd is busy: {kind_name} not done ({}); retry",
+            response.message()
+        )));
+    }
+    let message = format!(
+        "{kind_name} rejected ({}): {}",
+        reject_name(response.reject_code),
+        response.message()
+    );
+    // Not now (the daemon's state) or not this daemon (internal) is exit 1; the request
+    // itself being wrong is exit 2.
+    match response.reject_code {
+        REJECT_INVALID_STATE | REJECT_INTERNAL => Err(fail_refused(message)),
+        _ => Err(fail_rejected(message)),
+    }
 }
 
 /// The name `tdcim` shows in a rejection, for a `REJECT_*` code.
@@ -133,23 +172,52 @@ impl Daemon {
         })
     }
 
-    /// Sends `request` (its `request_id` is set here) and waits for the answer.
-    pub fn call(&mut self, mut request: ClientRequest) -> anyhow::Result<ClientResponse> {
+    /// Sends `request` (its `request_id` is set here) and waits for the answer as long as
+    /// `--timeout-ms` (the `timeout` given to [`Self::connect`]) allows.
+    pub fn call(&mut self, request: ClientRequest) -> anyhow::Result<ClientResponse> {
+        self.call_within(request, self.timeout)
+    }
+
+    /// Like [`Self::call`], but waits at most `timeout` for this one answer.
+    pub fn call_within(
+        &mut self,
+        request: ClientRequest,
+        timeout: Duration,
+    ) -> anyhow::Result<ClientResponse> {
+        let pending = self.send(request)?;
+        self.answer(&pending, timeout)
+    }
+
+    /// Sends `request` (its `request_id` is set here) without waiting: its answer is read
+    /// with [`Self::answer`]; a dropped [`Pending`] tells the daemon nobody listens.
+    pub fn send(&mut self, mut request: ClientRequest) -> anyhow::Result<Pending> {
         self.next_request_id = self.next_request_id.wrapping_add(1);
         request.request_id = self.next_request_id;
         let kind_name = RequestKind::from_u32(request.kind).map_or("?", RequestKind::name);
         let pending = self.client.send_copy(request).map_err(|error| {
             fail_unreachable(format!("cannot send {kind_name} to tdcimd: {error:?}"))
         })?;
-        let deadline = Instant::now() + self.timeout;
+        Ok(Pending {
+            pending,
+            request_id: request.request_id,
+            kind_name,
+        })
+    }
+
+    /// Waits at most `timeout` for the answer to `pending`. No answer in time is "busy"
+    /// (exit 1) while the daemon's server port is there, "unreachable" (exit 3) otherwise;
+    /// both messages name the request and the time waited.
+    pub fn answer(&self, pending: &Pending, timeout: Duration) -> anyhow::Result<ClientResponse> {
+        let kind_name = pending.kind_name;
+        let deadline = Instant::now() + timeout;
         loop {
-            match pending.receive() {
+            match pending.pending.receive() {
                 Ok(Some(response)) => {
                     let response = *response.payload();
                     response.validate().map_err(|error| {
                         anyhow::anyhow!("the daemon's answer is malformed: {error}")
                     })?;
-                    if response.request_id != request.request_id {
+                    if response.request_id != pending.request_id {
                         continue;
                     }
                     return Ok(response);
@@ -162,27 +230,32 @@ impl Daemon {
                 }
             }
             if Instant::now() >= deadline {
-                let instance = if self.instance.is_empty() {
-                    "the default instance".to_string()
-                } else {
-                    format!("instance `{}`", self.instance)
-                };
-                if self.service.dynamic_config().number_of_servers() > 0 {
-                    // The daemon's server port is there: it runs, but did not get to us.
-                    return Err(fail_busy(format!(
-                        "tdcimd ({instance}) is busy: it did not answer {kind_name} within \
-                         {:.1} s; retry, or allow longer with --timeout-ms",
-                        self.timeout.as_secs_f64()
-                    )));
-                }
-                return Err(fail_unreachable(format!(
-                    "tdcimd ({instance}) did not answer {kind_name} within {:.1} s; is it \
-                     running? (`systemctl status tdcimd`, or start it)",
-                    self.timeout.as_secs_f64()
-                )));
+                return Err(self.no_answer(kind_name, timeout));
             }
             std::thread::sleep(Duration::from_micros(200));
         }
+    }
+
+    /// The error for no answer to `kind_name` within `timeout`.
+    fn no_answer(&self, kind_name: &str, timeout: Duration) -> anyhow::Error {
+        let instance = if self.instance.is_empty() {
+            "the default instance".to_string()
+        } else {
+            format!("instance `{}`", self.instance)
+        };
+        if self.service.dynamic_config().number_of_servers() > 0 {
+            // The daemon's server port is there: it runs, but did not get to us.
+            return fail_busy(format!(
+                "tdcimd ({instance}) is busy: it did not answer {kind_name} within {:.1} s; \
+                 retry, or allow longer with --timeout-ms",
+                timeout.as_secs_f64()
+            ));
+        }
+        fail_unreachable(format!(
+            "tdcimd ({instance}) did not answer {kind_name} within {:.1} s; is it running? \
+             (`systemctl status tdcimd`, or start it)",
+            timeout.as_secs_f64()
+        ))
     }
 
     /// Like [`Self::call`], but a rejection becomes an error naming the reason: exit 2 for a
@@ -191,28 +264,7 @@ impl Daemon {
     /// fault), for `busy` and for `internal`.
     pub fn call_accepted(&mut self, request: ClientRequest) -> anyhow::Result<ClientResponse> {
         let response = self.call(request)?;
-        if response.is_accepted() {
-            Ok(response)
-        } else {
-            let kind_name = RequestKind::from_u32(request.kind).map_or("?", RequestKind::name);
-            if response.reject_code == REJECT_BUSY {
-                return Err(fail_busy(format!(
-                    "tdcimd is busy: {kind_name} not done ({}); retry",
-                    response.message()
-                )));
-            }
-            let message = format!(
-                "{kind_name} rejected ({}): {}",
-                reject_name(response.reject_code),
-                response.message()
-            );
-            // Not now (the daemon's state) or not this daemon (internal) is exit 1; the request
-            // itself being wrong is exit 2.
-            match response.reject_code {
-                REJECT_INVALID_STATE | REJECT_INTERNAL => Err(fail_refused(message)),
-                _ => Err(fail_rejected(message)),
-            }
-        }
+        accepted(&request, response)
     }
 
     /// Uploads `file` atomically as trajectory `trajectory_id`: begin, chunks of
@@ -224,28 +276,42 @@ impl Daemon {
         trajectory_id: u32,
         flags: u32,
     ) -> anyhow::Result<ClientResponse> {
-        let n_joints = file.n_joints() as u16;
-        let total_points = u32::try_from(file.points.len())
+        let points: Vec<TrajPoint> = file.points.iter().map(to_traj_point).collect();
+        let (commit, response) =
+            self.upload_points(&points, file.n_joints() as u16, trajectory_id, flags)?;
+        accepted(&commit, response)
+    }
+
+    /// Uploads `points` of `n_joints` joints as trajectory `trajectory_id` like
+    /// [`Self::upload`]; a rejected begin or chunk is an error, the commit's answer is
+    /// returned as it came (with the commit request), accepted or not.
+    pub fn upload_points(
+        &mut self,
+        points: &[TrajPoint],
+        n_joints: u16,
+        trajectory_id: u32,
+        flags: u32,
+    ) -> anyhow::Result<(ClientRequest, ClientResponse)> {
+        let total_points = u32::try_from(points.len())
             .map_err(|_| fail_rejected("the trajectory has too many points"))?;
         let mut begin = ClientRequest::new(RequestKind::UploadBegin, 0, n_joints);
         begin.trajectory_id = trajectory_id;
         begin.total_points = total_points;
         self.call_accepted(begin)?;
-        for (chunk_index, chunk) in file.points.chunks(MAX_POINTS_PER_CHUNK).enumerate() {
+        for (chunk_index, chunk) in points.chunks(MAX_POINTS_PER_CHUNK).enumerate() {
             let mut request = ClientRequest::new(RequestKind::UploadChunk, 0, n_joints);
             request.trajectory_id = trajectory_id;
             request.chunk_index = chunk_index as u32;
             request.n_points = chunk.len() as u32;
-            for (slot, point) in request.points.iter_mut().zip(chunk) {
-                *slot = to_traj_point(point);
-            }
+            request.points[..chunk.len()].copy_from_slice(chunk);
             self.call_accepted(request)?;
         }
         let mut commit = ClientRequest::new(RequestKind::UploadCommit, 0, n_joints);
         commit.trajectory_id = trajectory_id;
         commit.total_points = total_points;
         commit.flags = flags;
-        self.call_accepted(commit)
+        let response = self.call(commit)?;
+        Ok((commit, response))
     }
 
     /// A request of `kind` without payload.

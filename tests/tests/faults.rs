@@ -21,6 +21,7 @@ use std::time::Duration;
 
 use iceoryx2::prelude::*;
 use nix::sys::signal::Signal;
+use tdcim_client::channel::Daemon;
 use tdcim_shm_types::*;
 use tdcim_tests::*;
 
@@ -110,55 +111,26 @@ fn start(test: &str, inject: &[&str]) -> Rig {
     }
 }
 
-/// A minimal control-channel client (the daemon's request-response service).
-struct Client {
-    _node: Node<ipc::Service>,
-    client: iceoryx2::port::client::Client<ipc::Service, ClientRequest, (), ClientResponse, ()>,
-    next_id: u32,
-}
+/// The client's command channel ([`Daemon`]), connected once the daemon serves.
+struct Client(Daemon);
 
 impl Client {
     fn connect(instance: &str, daemon: &ChildGuard) -> Client {
-        set_log_level(LogLevel::Error);
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .unwrap();
-        let name = service_name(instance, CONTROL_SERVICE).unwrap();
-        let name: ServiceName = name.as_str().try_into().unwrap();
-        let mut service = None;
+        let mut connected = None;
         let found = wait_until(Duration::from_secs(20), || {
-            service = node
-                .service_builder(&name)
-                .request_response::<ClientRequest, ClientResponse>()
-                .open()
-                .ok();
-            service.is_some()
+            connected = Daemon::connect(instance, Duration::from_secs(10)).ok();
+            connected.is_some()
         });
         assert!(found, "no control service:\n{}", daemon.stderr());
-        let client = service.unwrap().client_builder().create().unwrap();
-        Client {
-            _node: node,
-            client,
-            next_id: 1,
-        }
+        Client(connected.unwrap())
     }
 
     /// Sends one request and waits (bounded) for its response; resent if unanswered (a
     /// request sent before the daemon's server port exists is never answered).
     fn request(&mut self, kind: RequestKind) -> ClientResponse {
         for _attempt in 0..10 {
-            self.next_id += 1;
-            let request = ClientRequest::new(kind, self.next_id, 2);
-            let pending = self.client.send_copy(request).unwrap();
-            let mut response = None;
-            wait_until(Duration::from_secs(1), || {
-                if let Ok(Some(sample)) = pending.receive() {
-                    response = Some(*sample.payload());
-                }
-                response.is_some()
-            });
-            if let Some(response) = response {
+            let request = ClientRequest::new(kind, 0, 2);
+            if let Ok(response) = self.0.call_within(request, Duration::from_secs(1)) {
                 return response;
             }
         }
@@ -169,19 +141,11 @@ impl Client {
         self.request(RequestKind::Status).status
     }
 
-    /// Sends `request` (its id set here) and waits (bounded) for the response.
-    fn call(&mut self, mut request: ClientRequest) -> ClientResponse {
-        self.next_id += 1;
-        request.request_id = self.next_id;
-        let pending = self.client.send_copy(request).unwrap();
-        let mut response = None;
-        wait_until(Duration::from_secs(10), || {
-            if let Ok(Some(sample)) = pending.receive() {
-                response = Some(*sample.payload());
-            }
-            response.is_some()
-        });
-        response.unwrap_or_else(|| panic!("no response to {:?}", request.validate()))
+    /// Sends `request` and waits (bounded, 10 s) for the response.
+    fn call(&mut self, request: ClientRequest) -> ClientResponse {
+        self.0
+            .call(request)
+            .unwrap_or_else(|error| panic!("no response to {:?}: {error:#}", request.validate()))
     }
 
     fn start_trajectory(&mut self, id: u32) -> ClientResponse {
@@ -190,26 +154,14 @@ impl Client {
         self.call(start)
     }
 
-    /// Uploads `points` as trajectory `id` and commits it (no flags); the commit's response.
+    /// Uploads `points` as trajectory `id` and commits it (no flags); the commit's response
+    /// (a rejected begin or chunk fails the test).
     fn upload(&mut self, id: u32, points: &[TrajPoint]) -> ClientResponse {
-        let mut begin = ClientRequest::new(RequestKind::UploadBegin, 0, 2);
-        begin.trajectory_id = id;
-        begin.total_points = points.len() as u32;
-        let response = self.call(begin);
-        assert!(response.is_accepted(), "begin: {}", response.message());
-        for (chunk_index, chunk) in points.chunks(MAX_POINTS_PER_CHUNK).enumerate() {
-            let mut request = ClientRequest::new(RequestKind::UploadChunk, 0, 2);
-            request.trajectory_id = id;
-            request.chunk_index = chunk_index as u32;
-            request.n_points = chunk.len() as u32;
-            request.points[..chunk.len()].copy_from_slice(chunk);
-            let response = self.call(request);
-            assert!(response.is_accepted(), "chunk: {}", response.message());
-        }
-        let mut commit = ClientRequest::new(RequestKind::UploadCommit, 0, 2);
-        commit.trajectory_id = id;
-        commit.total_points = points.len() as u32;
-        self.call(commit)
+        let (_, response) = self
+            .0
+            .upload_points(points, 2, id, 0)
+            .unwrap_or_else(|error| panic!("upload: {error:#}"));
+        response
     }
 
     /// Waits until the loop holds or runs (lockstep finishes the 4.5 s circle in a fraction of
@@ -1069,7 +1021,7 @@ fn a_gateway_panic_stops_the_motion_and_ends_the_daemon_loudly() {
     assert!(response.is_accepted(), "{}", response.message());
     // The gateway panics on this request: no answer comes.
     let request = ClientRequest::new(RequestKind::Dump, 999, 0);
-    let _pending = client.client.send_copy(request).unwrap();
+    let _pending = client.0.send(request).unwrap();
     let exit = exit_of(&mut daemon);
     let stderr = daemon.stderr();
     assert!(!exit.success(), "{exit:?}\n{stderr}");

@@ -8,9 +8,8 @@
 
 use std::time::{Duration, Instant};
 
-use iceoryx2::port::client::Client;
-use iceoryx2::prelude::*;
 use nix::sys::signal::Signal;
+use tdcim_client::channel::Daemon;
 use tdcim_control::trajectory::ReferenceSample;
 use tdcim_shm_types::*;
 use tdcim_tests::{ChildGuard, Csv, TempDir, bin_dir, instance, wait_until, workspace_root};
@@ -26,58 +25,26 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
         .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
-/// A minimal command-channel client.
-struct Channel {
-    client: Client<ipc::Service, ClientRequest, (), ClientResponse, ()>,
-    _node: Node<ipc::Service>,
-    next_id: u32,
-}
+/// The client's command channel ([`Daemon`]), connected once the daemon serves.
+struct Channel(Daemon);
 
 impl Channel {
     fn connect(instance: &str) -> Channel {
-        set_log_level(LogLevel::Error);
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .unwrap();
-        let name = service_name(instance, CONTROL_SERVICE).unwrap();
-        let name: ServiceName = name.as_str().try_into().unwrap();
         let deadline = Instant::now() + Duration::from_secs(30);
-        let service = loop {
-            match node
-                .service_builder(&name)
-                .request_response::<ClientRequest, ClientResponse>()
-                .open()
-            {
-                Ok(service) => break service,
-                Err(error) if Instant::now() > deadline => panic!("control service: {error:?}"),
+        loop {
+            match Daemon::connect(instance, Duration::from_secs(10)) {
+                Ok(daemon) => return Channel(daemon),
+                Err(error) if Instant::now() > deadline => panic!("control service: {error:#}"),
                 Err(_) => std::thread::sleep(Duration::from_millis(50)),
             }
-        };
-        let client = service.client_builder().create().unwrap();
-        Channel {
-            client,
-            _node: node,
-            next_id: 1,
         }
     }
 
-    fn call(&mut self, mut request: ClientRequest) -> ClientResponse {
-        self.next_id += 1;
-        request.request_id = self.next_id;
-        let pending = self.client.send_copy(request).unwrap();
-        let deadline = Instant::now() + Duration::from_secs(10);
-        loop {
-            if let Some(response) = pending.receive().unwrap() {
-                return *response.payload();
-            }
-            assert!(
-                Instant::now() < deadline,
-                "no answer from tdcimd to {} within 10 s",
-                RequestKind::from_u32(request.kind).map_or("?", RequestKind::name)
-            );
-            std::thread::sleep(Duration::from_micros(200));
-        }
+    /// Sends `request` and waits (bounded, 10 s) for the answer.
+    fn call(&mut self, request: ClientRequest) -> ClientResponse {
+        self.0
+            .call(request)
+            .unwrap_or_else(|error| panic!("no answer from tdcimd: {error:#}"))
     }
 
     fn status(&mut self) -> StatusReport {
@@ -89,28 +56,14 @@ impl Channel {
         wait_until(timeout, || self.status().state == state)
     }
 
-    /// Uploads `points` as trajectory `id` and commits with `flags`; the commit's response.
+    /// Uploads `points` as trajectory `id` and commits with `flags`; the commit's response
+    /// (a rejected begin or chunk fails the test).
     fn upload(&mut self, id: u32, points: &[TrajPoint], flags: u32) -> ClientResponse {
-        let n_joints = 2;
-        let mut begin = ClientRequest::new(RequestKind::UploadBegin, 0, n_joints);
-        begin.trajectory_id = id;
-        begin.total_points = points.len() as u32;
-        let response = self.call(begin);
-        assert!(response.is_accepted(), "begin: {}", response.message());
-        for (chunk_index, chunk) in points.chunks(MAX_POINTS_PER_CHUNK).enumerate() {
-            let mut request = ClientRequest::new(RequestKind::UploadChunk, 0, n_joints);
-            request.trajectory_id = id;
-            request.chunk_index = chunk_index as u32;
-            request.n_points = chunk.len() as u32;
-            request.points[..chunk.len()].copy_from_slice(chunk);
-            let response = self.call(request);
-            assert!(response.is_accepted(), "chunk: {}", response.message());
-        }
-        let mut commit = ClientRequest::new(RequestKind::UploadCommit, 0, n_joints);
-        commit.trajectory_id = id;
-        commit.total_points = points.len() as u32;
-        commit.flags = flags;
-        self.call(commit)
+        let (_, response) = self
+            .0
+            .upload_points(points, 2, id, flags)
+            .unwrap_or_else(|error| panic!("upload: {error:#}"));
+        response
     }
 
     fn start(&mut self, id: u32) -> ClientResponse {
