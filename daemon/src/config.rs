@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 use tdcim_control::{
-    AccelSource, ControllerConfig, ControllerKind, JointGains, MAX_JOINTS, Nanos, TdcimForm,
+    ControllerConfig, ControllerKind, ControllerOptions, JointGains, MAX_JOINTS, Nanos, TableKey,
 };
 
 /// Default location of the configuration file.
@@ -108,29 +108,68 @@ impl Default for LoopSection {
     }
 }
 
-/// `[controller]`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// `[controller]`: the law and the controller's global options (the ones a scenario's
+/// `[controller]` sets too, [`ControllerOptions`]). Unknown keys are refused.
+#[derive(Debug, Clone, PartialEq)]
 pub struct ControllerSection {
     /// `"tdc"`, `"tdcim"` or `"pd"`.
-    #[serde(default = "default_kind")]
     pub kind: ControllerKind,
-    /// `"velocity"` or `"position"`.
-    #[serde(default)]
-    pub accel_source: AccelSource,
-    /// `"direct"` or `"internal_model"`.
-    #[serde(default)]
-    pub tdcim_form: TdcimForm,
-    /// Low-pass on the delay estimate, Hz; omit for none.
-    #[serde(default)]
-    pub tde_cutoff_hz: Option<f64>,
-    /// Low-pass on the acceleration estimate only, Hz; omit for none.
-    #[serde(default)]
-    pub accel_cutoff_hz: Option<f64>,
-    /// Periods of actuation delay beyond the zero-order hold that the delay estimate pairs
-    /// (`docs/can.md`); omit for the backend's: 1 on CAN (synchronous RPDOs), 0 on iceoryx2.
-    #[serde(default)]
-    pub actuation_delay_cycles: Option<u8>,
+    /// `accel_source` (`"velocity"` or `"position"`), `tdcim_form` (`"direct"` or
+    /// `"internal_model"`), `tde_cutoff_hz` and `accel_cutoff_hz` (omit for none), and
+    /// `actuation_delay_cycles`: periods of actuation delay beyond the zero-order hold that
+    /// the delay estimate pairs (`docs/can.md`); omit for the backend's: 1 on CAN
+    /// (synchronous RPDOs), 0 on iceoryx2.
+    pub options: ControllerOptions,
+}
+
+/// The keys of `[controller]`, in the order its errors list them.
+const CONTROLLER_KEYS: [&str; 6] = [
+    "kind",
+    ControllerOptions::KEYS[0],
+    ControllerOptions::KEYS[1],
+    ControllerOptions::KEYS[2],
+    ControllerOptions::KEYS[3],
+    ControllerOptions::KEYS[4],
+];
+
+impl<'de> Deserialize<'de> for ControllerSection {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct SectionVisitor;
+
+        impl<'de> serde::de::Visitor<'de> for SectionVisitor {
+            type Value = ControllerSection;
+
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("struct ControllerSection")
+            }
+
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<ControllerSection, A::Error> {
+                let kind = seq.next_element()?.unwrap_or_else(default_kind);
+                let options = ControllerOptions::read_seq(&mut seq)?;
+                Ok(ControllerSection { kind, options })
+            }
+
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> Result<ControllerSection, A::Error> {
+                let mut section = ControllerSection::default();
+                while let Some(key) = map.next_key_seed(TableKey(&CONTROLLER_KEYS))? {
+                    if key == "kind" {
+                        section.kind = map.next_value()?;
+                    } else {
+                        section.options.read_key(key, &mut map)?;
+                    }
+                }
+                Ok(section)
+            }
+        }
+
+        deserializer.deserialize_struct("ControllerSection", &CONTROLLER_KEYS, SectionVisitor)
+    }
 }
 
 fn default_kind() -> ControllerKind {
@@ -141,11 +180,7 @@ impl Default for ControllerSection {
     fn default() -> Self {
         ControllerSection {
             kind: default_kind(),
-            accel_source: AccelSource::default(),
-            tdcim_form: TdcimForm::default(),
-            tde_cutoff_hz: None,
-            accel_cutoff_hz: None,
-            actuation_delay_cycles: None,
+            options: ControllerOptions::default(),
         }
     }
 }
@@ -721,6 +756,7 @@ impl DaemonConfig {
     /// period). `docs/can.md` ("Why TDCIM oscillated over CAN") has the experiment.
     pub fn actuation_delay_cycles(&self) -> u8 {
         self.controller
+            .options
             .actuation_delay_cycles
             .unwrap_or(match self.backend.kind {
                 BackendKind::Can => 1,
@@ -769,11 +805,9 @@ impl DaemonConfig {
     pub fn controller_config(&self) -> ControllerConfig {
         let mbar: Vec<f64> = self.joints.iter().map(|joint| joint.mbar).collect();
         let mut config = ControllerConfig::new(self.controller.kind, &mbar);
-        config.accel_source = self.controller.accel_source;
-        config.tdcim_form = self.controller.tdcim_form;
-        config.tde_cutoff_hz = self.controller.tde_cutoff_hz;
-        config.accel_cutoff_hz = self.controller.accel_cutoff_hz;
-        config.actuation_delay_cycles = self.actuation_delay_cycles();
+        self.controller
+            .options
+            .apply(&mut config, self.actuation_delay_cycles());
         config.nominal_period = self.period();
         config.max_dt = Nanos(self.period().0.saturating_mul(50));
         for (slot, joint) in config.joints.iter_mut().zip(&self.joints) {
@@ -972,6 +1006,32 @@ mbar = 0.0058
         assert_eq!(config.joints[1].name, fits);
     }
 
+    /// `[controller]` reads the law and the shared [`ControllerOptions`]; any other key is
+    /// refused at the key with every allowed one listed (as serde's derive said it).
+    #[test]
+    fn controller_keys_are_the_law_and_the_shared_options() {
+        let text = format!(
+            "[controller]\nkind = \"pd\"\naccel_source = \"position\"\n\
+             tdcim_form = \"internal_model\"\ntde_cutoff_hz = 40.0\naccel_cutoff_hz = 80.0\n\
+             actuation_delay_cycles = 2\n{MINIMAL}"
+        );
+        let config = parse(&text).unwrap();
+        assert_eq!(config.controller.kind, ControllerKind::Pd);
+        let built = config.controller_config();
+        assert_eq!(built.accel_source, tdcim_control::AccelSource::Position);
+        assert_eq!(built.tdcim_form, tdcim_control::TdcimForm::InternalModel);
+        assert_eq!(built.tde_cutoff_hz, Some(40.0));
+        assert_eq!(built.accel_cutoff_hz, Some(80.0));
+        assert_eq!(built.actuation_delay_cycles, 2);
+        let text = format!("[controller]\nkinds = \"pd\"\n{MINIMAL}");
+        assert_eq!(
+            parse(&text).unwrap_err().to_string(),
+            "t.toml: TOML parse error at line 2, column 1\n    |\n  2 | kinds = \"pd\"\n    | \
+             ^^^^^\n  unknown field `kinds`, expected one of `kind`, `accel_source`, \
+             `tdcim_form`, `tde_cutoff_hz`, `accel_cutoff_hz`, `actuation_delay_cycles`"
+        );
+    }
+
     #[test]
     fn unknown_key_is_named() {
         let text = format!("[rt]\npriorty = 3\n{MINIMAL}");
@@ -1083,6 +1143,7 @@ mbar = 0.0058
             parse(&implicit)
                 .unwrap()
                 .controller
+                .options
                 .actuation_delay_cycles
                 .is_none()
         );

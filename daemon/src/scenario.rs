@@ -120,7 +120,7 @@ impl ScenarioTrajectory {
     /// The scenario's `controller.actuation_delay_cycles`, if it sets one (the daemon keeps
     /// its backend's otherwise).
     pub fn actuation_delay_cycles(&self) -> Option<u8> {
-        self.controller.actuation_delay_cycles
+        self.controller.options.actuation_delay_cycles
     }
 
     /// The scenario's controller for `kind`, built exactly as plant-sim's offline run builds it
