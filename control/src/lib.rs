@@ -25,9 +25,7 @@ pub use config::{
 };
 pub use controller::{Controller, Diagnostics, StepInput, StepOutput, StepStatus};
 pub use filter::LowPass;
-pub use spec::{
-    ControllerOptions, ControllerSpec, MbarSpec, SpecError, TableKey, check_per_joint,
-};
+pub use spec::{ControllerOptions, ControllerSpec, MbarSpec, SpecError, TableKey, check_per_joint};
 
 /// The largest number of joints one controller drives. The shared-memory ABI uses the same bound.
 pub const MAX_JOINTS: usize = 16;

@@ -339,7 +339,9 @@ mod tests {
         assert_eq!(config.accel_cutoff_hz, Some(80.0));
         let text = "kd = [1.0]\nkp = [1.0]\nkind = \"pd\"\n[mbar]\ntdc = [1.0]\ntdcim = [1.0]\n";
         assert_eq!(
-            toml::from_str::<ControllerSpec>(text).unwrap_err().to_string(),
+            toml::from_str::<ControllerSpec>(text)
+                .unwrap_err()
+                .to_string(),
             "TOML parse error at line 3, column 1\n  |\n3 | kind = \"pd\"\n  | ^^^^\nunknown \
              field `kind`, expected one of `kd`, `kp`, `torque_limit_nm`, `accel_source`, \
              `tdcim_form`, `tde_cutoff_hz`, `accel_cutoff_hz`, `actuation_delay_cycles`, `mbar`\n"
