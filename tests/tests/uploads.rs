@@ -33,7 +33,16 @@ impl Channel {
         let deadline = Instant::now() + Duration::from_secs(30);
         loop {
             match Daemon::connect(instance, Duration::from_secs(10)) {
-                Ok(daemon) => return Channel(daemon),
+                Ok(mut daemon) => {
+                    // A request sent before the daemon's server port exists is never
+                    // answered: the first status is asked until one is.
+                    let status = ClientRequest::new(RequestKind::Status, 0, 0);
+                    let served = wait_until(Duration::from_secs(30), || {
+                        daemon.call_within(status, Duration::from_secs(1)).is_ok()
+                    });
+                    assert!(served, "tdcimd on `{instance}` never answered a status");
+                    return Channel(daemon);
+                }
                 Err(error) if Instant::now() > deadline => panic!("control service: {error:#}"),
                 Err(_) => std::thread::sleep(Duration::from_millis(50)),
             }
