@@ -388,8 +388,15 @@ fn record_to_mcap_reads_back_every_cycle_and_reports_gaps() {
 
     let bytes = std::fs::read(&out).expect("read mcap");
     let mut cycles = Vec::new();
+    let mut n_tool = 0;
     for message in mcap::MessageStream::new(&bytes).expect("mcap stream") {
         let message = message.expect("message");
+        // The tool path (forward kinematics) comes with every frame; tests/tests/foxglove.rs
+        // checks its values.
+        if message.channel.topic == "/tdcim/tool" {
+            n_tool += 1;
+            continue;
+        }
         assert_eq!(message.channel.topic, "/tdcim/telemetry");
         assert_eq!(message.channel.message_encoding, "json");
         let schema = message.channel.schema.as_ref().expect("schema");
@@ -408,12 +415,17 @@ fn record_to_mcap_reads_back_every_cycle_and_reports_gaps() {
     }
     let want: Vec<u64> = (1..=2500).filter(|c| *c != 1500 && *c != 1501).collect();
     assert_eq!(cycles, want);
+    assert_eq!(n_tool, want.len(), "one tool-path message per frame");
     let summary = mcap::Summary::read(&bytes)
         .expect("summary")
         .expect("present");
+    let telemetry_schema = summary
+        .schemas
+        .values()
+        .find(|schema| schema.name == "tdcim.Telemetry")
+        .expect("the telemetry schema");
     let schema_json: serde_json::Value =
-        serde_json::from_slice(&summary.schemas.values().next().expect("one schema").data)
-            .expect("schema is JSON");
+        serde_json::from_slice(&telemetry_schema.data).expect("schema is JSON");
     assert_eq!(
         schema_json["properties"]["joints"]["properties"]["elbow"]["properties"]["e_rad"]["type"],
         "number"

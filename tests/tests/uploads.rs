@@ -382,7 +382,10 @@ fn splice_is_continuous_in_position_and_velocity() {
     // The telemetry says which trajectory ran (the log line may be lost under load: the RT
     // thread drops an event when its ring is full, never a telemetry row in lockstep).
     let ids = csv.floats("trajectory_id");
-    assert!(ids.contains(&1.0) && ids.contains(&2.0), "no splice:\n{stderr}");
+    assert!(
+        ids.contains(&1.0) && ids.contains(&2.0),
+        "no splice:\n{stderr}"
+    );
     let running = running_rows(&csv);
     let t = csv.floats("t_s");
     for (joint_idx, joint) in ["shoulder", "elbow"].iter().enumerate() {
