@@ -378,14 +378,10 @@ fn splice_is_continuous_in_position_and_velocity() {
         pair.channel
             .wait_state(STATE_READY, Duration::from_secs(60))
     );
-    let (csv, stderr) = finish(pair);
-    // The telemetry says which trajectory ran (the log line may be lost under load: the RT
-    // thread drops an event when its ring is full, never a telemetry row in lockstep).
-    let ids = csv.floats("trajectory_id");
-    assert!(
-        ids.contains(&1.0) && ids.contains(&2.0),
-        "no splice:\n{stderr}"
-    );
+    // The telemetry shows the splice: the motion ends at the spliced trajectory's goal, not
+    // the base's (the log's "spliced in" line may be lost under load: the RT thread drops an
+    // event when its ring is full, never a telemetry row in lockstep).
+    let (csv, _stderr) = finish(pair);
     let running = running_rows(&csv);
     let t = csv.floats("t_s");
     for (joint_idx, joint) in ["shoulder", "elbow"].iter().enumerate() {
