@@ -149,8 +149,10 @@ impl PlantPorts {
                 (Err(error), _) => format!("`{}`: {}", sensor_name.as_str(), open_reason(error)),
                 (_, Err(error)) => format!("`{}`: {}", command_name.as_str(), open_reason(error)),
             };
-            // Never a silent wait: say what is missing, and why, every few seconds.
-            if Instant::now() >= next_report {
+            let timed_out = timeout.is_some_and(|timeout| started.elapsed() > timeout);
+            // Never a silent wait: say what is missing, and why, every few seconds and once
+            // more when giving up (however late this thread got to run).
+            if Instant::now() >= next_report || timed_out {
                 next_report += WAIT_REPORT_PERIOD;
                 tracing::warn!(
                     "waiting {:.0} s for the plant's services ({why}); is `tdcim-plant-sim serve` \
@@ -168,9 +170,7 @@ impl PlantPorts {
             if cancel.load(Ordering::Relaxed) {
                 return Err(BackendError::Cancelled);
             }
-            if let Some(timeout) = timeout
-                && started.elapsed() > timeout
-            {
+            if timed_out {
                 return Err(BackendError::Timeout(sensor_name.as_str().to_string()));
             }
             std::thread::sleep(Duration::from_millis(10));
