@@ -2,6 +2,7 @@
 //! and `watch` (a terminal view refreshed at 10 Hz). Both stop cleanly on Ctrl-C / SIGTERM
 //! through iceoryx2's signal handling (`Node::wait`).
 
+use std::io::IsTerminal;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -251,6 +252,8 @@ pub fn watch(
     let mut n_frames = 0u64;
     let mut next_draw = Instant::now() + refresh;
     let mut n_shown = 0u64;
+    // Only a terminal is redrawn in place (cursor home, clear screen).
+    let redraw = std::io::stdout().is_terminal();
     loop {
         source.drain(&mut invalid, |frame| {
             gaps.see(frame.cycle);
@@ -272,8 +275,11 @@ pub fn watch(
             );
             if json {
                 tdcim_client::outln!("{}", serde_json::to_string(&snapshot)?);
-            } else {
+            } else if redraw {
                 tdcim_client::out!("\x1b[H\x1b[2J{}", render(&snapshot, latest.is_some()));
+            } else {
+                // A pipe or a file gets the snapshots one after the other, no escape codes.
+                tdcim_client::outln!("{}", render(&snapshot, latest.is_some()));
             }
             wakeup = NsStats::default();
             compute = NsStats::default();

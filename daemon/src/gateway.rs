@@ -865,7 +865,7 @@ impl ServerState {
         let refused = |reason: String| {
             Err((
                 REJECT_INVALID_STATE,
-                format!("{what}: {reason}; nothing changed, commit it again"),
+                format!("{what}: {reason}; nothing changed, upload it again"),
             ))
         };
         match outcome {
