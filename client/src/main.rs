@@ -88,6 +88,10 @@ enum Command {
         /// one: `tdcimd ... & tdcim-client status --wait 30s`).
         #[arg(long, value_parser = options::duration, allow_negative_numbers = true)]
         wait: Option<Duration>,
+        /// With --wait: wait until the daemon is ready with no motion left to run (holding,
+        /// nothing running, stopping or queued); a fault on the way is an error (exit 1).
+        #[arg(long, requires = "wait")]
+        until_idle: bool,
     },
     /// Change controller parameters (bumpless switch in the daemon).
     SetParams(SetParamsArgs),
@@ -420,24 +424,42 @@ fn print_shell_file(command: &Command) -> i32 {
     }
 }
 
-/// `status --wait`: the first status of a daemon past init, retrying every 100 ms for `wait`;
-/// after that the last error (no daemon: exit 3) or a refusal naming the state.
+/// `status --wait`: the first status of a daemon past init (with `until_idle`: the first in
+/// ready), retrying every 100 ms for `wait`; after that the last error (no daemon: exit 3) or a
+/// refusal naming the state. With `until_idle` a fault ends the wait at once (exit 1).
 fn wait_for_daemon(
     connect: &dyn Fn() -> anyhow::Result<Daemon>,
     wait: Duration,
+    until_idle: bool,
 ) -> anyhow::Result<StatusReport> {
+    use tdcim_shm_types::{STATE_FAULT, STATE_INIT, STATE_READY, fault_name, state_name};
     let give_up = Instant::now() + wait;
+    let failure = |message: String| {
+        anyhow::Error::new(Failure {
+            code: exit::EXIT_FAILURE,
+            message,
+        })
+    };
     loop {
         let attempt = connect().and_then(|mut daemon| daemon.status());
         let last_error = match attempt {
-            Ok(status) if status.state != tdcim_shm_types::STATE_INIT => return Ok(status),
-            Ok(_) => anyhow::Error::new(Failure {
-                code: exit::EXIT_FAILURE,
-                message: format!(
-                    "tdcimd answered but is still in init after {:.1} s",
-                    wait.as_secs_f64()
-                ),
-            }),
+            Ok(status) if status.state == STATE_FAULT && until_idle => {
+                return Err(failure(format!(
+                    "tdcimd is in fault ({}) instead of idle: `tdcim-client reset` after the cause",
+                    fault_name(status.fault_code)
+                )));
+            }
+            Ok(status) if until_idle && status.state == STATE_READY => return Ok(status),
+            Ok(status) if !until_idle && status.state != STATE_INIT => return Ok(status),
+            Ok(status) if until_idle => failure(format!(
+                "tdcimd is still {} after {:.1} s, not idle",
+                state_name(status.state),
+                wait.as_secs_f64()
+            )),
+            Ok(_) => failure(format!(
+                "tdcimd answered but is still in init after {:.1} s",
+                wait.as_secs_f64()
+            )),
             Err(error) => error,
         };
         if Instant::now() >= give_up {
@@ -501,10 +523,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
             Ok(())
         }
-        Command::Status { wait } => {
+        Command::Status { wait, until_idle } => {
             let status = match wait {
                 None => connect()?.status()?,
-                Some(wait) => wait_for_daemon(&connect, wait)?,
+                Some(wait) => wait_for_daemon(&connect, wait, until_idle)?,
             };
             report(json, status_json(&status), &status_text(&status));
             Ok(())

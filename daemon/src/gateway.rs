@@ -278,7 +278,7 @@ type ControlServer =
 /// (`port/details/receiver.rs`) never removes a departed client's entry: every client port
 /// that ever connected leaks one, and the next connection after the map is full ends in
 /// `fatal_panic!("… Internal connection storage capacity exceeded.")` in `Receiver::create`,
-/// a process abort under `panic = "abort"`. The service therefore enables fire-and-forget
+/// a process abort (tdcimd's panic hook aborts). The service therefore enables fire-and-forget
 /// requests (which makes iceoryx2 free the entries). As a second line, this counts the
 /// distinct client ports seen since the server was created and recreates the server (a fresh,
 /// empty map) well before the map could fill: when no client is connected once half of it

@@ -6,6 +6,8 @@ use hdrhistogram::Histogram;
 /// One cycle's timings, ns.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct CycleTiming {
+    /// The planned wake-up (deadline) of this cycle, real time (lockstep does not sleep).
+    pub deadline_ns: u64,
     /// The wake-up.
     pub wake_ns: u64,
     /// Actual minus planned wake-up.

@@ -282,10 +282,11 @@ fn lock_instance(instance: &str) -> anyhow::Result<nix::fcntl::Flock<std::fs::Fi
 static PANIC_STOP: OnceLock<(Arc<SharedStatus>, Duration)> = OnceLock::new();
 
 /// A panic in a non-RT thread (gateway, recorder writer, supervisor) loses that thread's work,
-/// and with `panic = "abort"` the process ends once the hook returns: so the hook first logs
-/// the thread and the cause, asks the RT loop for its controlled stop and waits (bounded) until
-/// it has turned the torque off. Then the process aborts (non-zero). A panic in the RT thread
-/// cannot wait for itself: logged, then the abort (the drives' watchdog takes the torque off).
+/// and the process must not run on without it: so the hook first logs the thread and the
+/// cause, asks the RT loop for its controlled stop and waits (bounded) until it has turned the
+/// torque off. Then it aborts the process (non-zero), whatever the build's panic strategy: no
+/// panic unwinds once the daemon's threads run. A panic in the RT thread cannot wait for itself: logged, then the
+/// abort (the drives' watchdog takes the torque off).
 fn install_panic_hook() {
     let default_hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
@@ -317,6 +318,7 @@ fn install_panic_hook() {
             _ => error!("thread {name} panicked ({info}); aborting"),
         }
         default_hook(info);
+        std::process::abort();
     }));
 }
 

@@ -233,6 +233,7 @@ impl<P: PlantIo, C: Clock> RtLoop<P, C> {
     /// One cycle.
     pub fn run_cycle(&mut self) {
         let (wake_ns, wakeup_latency_ns) = self.wake();
+        let deadline_ns = self.next_deadline_ns; // before `pace` moves it to the next cycle
         self.totals.cycles += 1;
         let cycle = self.totals.cycles;
         self.plant.begin_cycle(wake_ns);
@@ -281,6 +282,7 @@ impl<P: PlantIo, C: Clock> RtLoop<P, C> {
         }
 
         let timing = CycleTiming {
+            deadline_ns,
             wake_ns,
             wakeup_latency_ns,
             sensor_wait_ns: sensor_ns.saturating_sub(wake_ns),
@@ -624,7 +626,7 @@ impl<P: PlantIo, C: Clock> RtLoop<P, C> {
         frame.monotonic_ns = if self.settings.lockstep {
             measurement_ns
         } else {
-            self.next_deadline_ns
+            timing.deadline_ns
         };
         frame.sensor_seq = self.intake.frame.seq;
         frame.wakeup_latency_ns = timing.wakeup_latency_ns;

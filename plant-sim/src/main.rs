@@ -183,6 +183,13 @@ fn parse_kind(text: &str) -> Result<ControllerKind, String> {
 }
 
 fn main() {
+    // A panic in any thread ends the process (the builds unwind by default): a plant that lost
+    // a thread must stop answering, so the daemon sees the loss, rather than run on half-dead.
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        default_hook(info);
+        std::process::abort();
+    }));
     let cli = Cli::parse();
     // Before any other iceoryx2 call: join the tdcim domain (root path, prefix).
     if let Command::Completions { .. } | Command::Man = &cli.command {

@@ -60,15 +60,11 @@ pub fn bin_dir() -> PathBuf {
         if std::env::var_os("TDCIM_TESTS_NO_BUILD").is_none() {
             let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
             let mut command = Command::new(cargo);
-            command.current_dir(workspace_root()).args([
-                "build",
-                "-p",
-                "tdcimd",
-                "-p",
-                "tdcim-plant-sim",
-                "-p",
-                "tdcim-client",
-            ]);
+            // The whole workspace, as the README's build command: `-p` for the three would
+            // resolve other features (no test-support crate in the build) and rebuild them.
+            command
+                .current_dir(workspace_root())
+                .args(["build", "--workspace"]);
             if dir.file_name().is_some_and(|name| name == "release") {
                 command.arg("--release");
             }

@@ -1,4 +1,4 @@
-//! `tdcim-client foxglove` against a lockstep `tdcim-plant-sim serve` + `tdcimd` pair: a
+//! `tdcim-client foxglove` against a real-time `tdcim-plant-sim serve` + `tdcimd` pair: a
 //! WebSocket client speaking `foxglove.sdk.v1` subscribes to the advertised channels
 //! while the SCARA circle runs, and every message it gets equals the daemon's own telemetry
 //! of that cycle (its `--telemetry-csv`): per joint position, velocity, reference, error,
@@ -6,6 +6,10 @@
 //! kinematics of those joint values; and the channels (topics, schemas, metadata) are the
 //! ones `record --out x.mcap` writes. Every wait is on an event (a line, a row count, a
 //! message); timeouts only bound a failure.
+//!
+//! Real time, not lockstep: a lockstep loop outruns any live viewer (the server drops what its
+//! client has not read yet), so a lockstep circle could end before the client had its
+//! running messages. At 1 kHz the circle's 4000 running cycles come at the pace they are shown.
 
 #![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
 
@@ -81,13 +85,24 @@ fn foxglove_serves_the_daemon_s_telemetry_with_the_record_s_channels() {
     let dir = TempDir::new("foxglove");
     let instance = instance("foxglove");
     let csv = dir.path().join("daemon.csv");
-    let config = workspace_root().join("daemon/config/paper-scara.toml");
+    // The paper config with a sensor-loss limit for a noisy, non-RT test machine (a late
+    // plant wake-up is not what this test is about).
+    let text =
+        std::fs::read_to_string(workspace_root().join("daemon/config/paper-scara.toml")).unwrap();
+    assert!(text.contains("sensor_timeout_cycles = 10"));
+    let config = dir.path().join("tdcimd.toml");
+    std::fs::write(
+        &config,
+        text.replace("sensor_timeout_cycles = 10", "sensor_timeout_cycles = 200"),
+    )
+    .unwrap();
     let (config, csv_text) = (config.display().to_string(), csv.display().to_string());
     let bin = bin_dir();
+    // `serve` takes SCHED_FIFO below the daemon's when it may (the tests run as root).
     let mut plant = ChildGuard::spawn(
         "plant",
         &bin.join("tdcim-plant-sim"),
-        &["serve", SCENARIO, "--instance", &instance, "--lockstep"],
+        &["serve", SCENARIO, "--instance", &instance],
         dir.path(),
     );
     let mut daemon = ChildGuard::spawn(
@@ -105,7 +120,6 @@ fn foxglove_serves_the_daemon_s_telemetry_with_the_record_s_channels() {
             &instance,
             "--telemetry-csv",
             &csv_text,
-            "--lockstep",
         ],
         dir.path(),
     );
@@ -263,9 +277,14 @@ fn foxglove_serves_the_daemon_s_telemetry_with_the_record_s_channels() {
     let mut tool: BTreeMap<u64, Value> = BTreeMap::new();
     let mut starter = None;
     let mut n_running = 0;
+    // Only a failure bound: the loop ends on the messages themselves.
     let deadline = Instant::now() + Duration::from_secs(120);
     while n_running < RUNNING_MESSAGES {
-        assert!(Instant::now() < deadline, "too few running messages");
+        assert!(
+            Instant::now() < deadline,
+            "{n_running} running messages after 120 s; daemon:\n{}",
+            daemon.stderr()
+        );
         let Message::Binary(bytes) = socket.read().expect("read a message") else {
             continue;
         };
@@ -276,8 +295,16 @@ fn foxglove_serves_the_daemon_s_telemetry_with_the_record_s_channels() {
         let cycle = value["cycle"].as_u64().unwrap();
         match subscription {
             1 => {
-                if value["state"].as_u64() == Some(STATE_RUNNING) {
+                let state = value["state"].as_u64();
+                if state == Some(STATE_RUNNING) {
                     n_running += 1;
+                } else if n_running > 0 {
+                    panic!(
+                        "the run stopped (state {state:?}, fault {}) after {n_running} running \
+                         messages; daemon:\n{}",
+                        value["fault_code"],
+                        daemon.stderr()
+                    );
                 }
                 telemetry.insert(cycle, (log_time_ns, value));
             }

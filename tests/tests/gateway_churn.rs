@@ -6,7 +6,7 @@
 //! prepare_connection_removal` in `port/details/receiver.rs` does nothing without an expired
 //! connection buffer), so the 137th distinct client (8 clients + the expired connection buffer
 //! of 128) hit `fatal_panic!("… Internal connection storage capacity exceeded.")` in
-//! `Receiver::create`, which aborts the daemon (`panic = "abort"`). The daemon here runs in real
+//! `Receiver::create`, which aborts the daemon (its panic hook aborts). The daemon here runs in real
 //! time (no lockstep: the clients need the CPU), with the plant; its state does not matter,
 //! only that it lives and answers. No wall-clock assertion: the counts are the check.
 //!

@@ -997,3 +997,29 @@ fn the_loop_follows_its_script() {
         check(name, *setup, script, expected);
     }
 }
+
+/// In real time each telemetry frame carries its own cycle's planned wake-up, including the
+/// cycles after an overrun (which skips whole periods), not the next cycle's deadline.
+#[test]
+fn real_time_telemetry_carries_the_deadline_of_its_own_cycle() {
+    let mut harness = Harness::new(PLAIN);
+    let mut deadlines = Vec::new();
+    for cycle in 1..=20u64 {
+        if cycle == 10 {
+            // The sensor poll of cycle 10 takes 2.5 periods: cycle 11 is due 3 periods later.
+            harness.rt.plant.stall_ns = 5 * PERIOD_NS / 2;
+        }
+        harness.rt.run_cycles(1);
+        harness.rt.plant.stall_ns = 0;
+        while let Ok(record) = harness.gateway.telemetry.pop() {
+            deadlines.push((record.frame.cycle, record.frame.monotonic_ns));
+        }
+    }
+    let expected: Vec<(u64, u64)> = (1..=20u64)
+        .map(|cycle| {
+            let skipped = if cycle > 10 { 2 } else { 0 };
+            (cycle, T0_NS + (cycle + skipped) * PERIOD_NS)
+        })
+        .collect();
+    assert_eq!(deadlines, expected);
+}
