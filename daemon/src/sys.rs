@@ -2,11 +2,20 @@
 //! `unsafe`: memory locking, stack prefault, SCHED_FIFO, absolute sleeps on `CLOCK_MONOTONIC`,
 //! `/dev/cpu_dma_latency`, per-thread resource usage and the rlimits that explain a refusal.
 //!
-//! Each function is a thin, documented wrapper; callers never see a raw pointer. The RT loop
-//! calls only [`monotonic_ns`] and [`sleep_until_ns`] per cycle.
+//! Each function is a thin, documented wrapper; callers never see a raw pointer. Calls go
+//! through `nix` where nix 0.29 has them (`clock_gettime`, `clock_nanosleep`, `mlockall`,
+//! `getrusage`, `getrlimit`), so an error number is read from the call's own result; raw
+//! `libc` remains only for `pthread_setschedparam`, which returns its error number. The RT
+//! loop calls only [`monotonic_ns`] and [`sleep_until_ns`] per cycle.
 
 use std::fs::File;
 use std::io::Write;
+
+use nix::errno::Errno;
+use nix::sys::mman::{MlockAllFlags, mlockall};
+use nix::sys::resource::{Resource, UsageWho, getrlimit, getrusage};
+use nix::sys::time::TimeSpec;
+use nix::time::{ClockId, ClockNanosleepFlags, clock_gettime, clock_nanosleep};
 
 /// A system call that failed, with what it was for and the OS error.
 #[derive(Debug, thiserror::Error)]
@@ -20,10 +29,12 @@ pub struct SysError {
 }
 
 impl SysError {
-    fn last(what: impl Into<String>) -> SysError {
+    /// The error of a call that failed with `errno`, read by the caller right after that
+    /// call (nix returns it in its `Result`).
+    fn from_errno(what: impl Into<String>, errno: Errno) -> SysError {
         SysError {
             what: what.into(),
-            source: std::io::Error::last_os_error(),
+            source: std::io::Error::from(errno),
         }
     }
 
@@ -38,58 +49,44 @@ impl SysError {
 
 /// `CLOCK_MONOTONIC` now, in ns. No allocation; a vDSO call on Linux.
 pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable `timespec` owned by this frame; CLOCK_MONOTONIC always
-    // exists on Linux, so the call cannot fail and only writes `ts`.
-    unsafe {
-        libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts);
+    // CLOCK_MONOTONIC always exists on Linux, so the call cannot fail; 0 is never reached.
+    match clock_gettime(ClockId::CLOCK_MONOTONIC) {
+        Ok(now) => (now.tv_sec() as u64)
+            .saturating_mul(1_000_000_000)
+            .saturating_add(now.tv_nsec() as u64),
+        Err(_) => 0,
     }
-    (ts.tv_sec as u64)
-        .saturating_mul(1_000_000_000)
-        .saturating_add(ts.tv_nsec as u64)
 }
 
 /// Sleeps until `CLOCK_MONOTONIC` reaches `deadline_ns` (absolute, `TIMER_ABSTIME`), resuming
 /// after signal interruptions. Returns at once if the deadline has passed.
 pub fn sleep_until_ns(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-    };
-    loop {
-        // SAFETY: `ts` is a valid `timespec` that outlives the call; with TIMER_ABSTIME the
-        // remainder pointer is unused and may be null.
-        let rc = unsafe {
-            libc::clock_nanosleep(
-                libc::CLOCK_MONOTONIC,
-                libc::TIMER_ABSTIME,
-                &ts,
-                core::ptr::null_mut(),
-            )
-        };
-        if rc != libc::EINTR {
-            return;
-        }
-    }
+    let deadline = TimeSpec::new(
+        (deadline_ns / 1_000_000_000) as libc::time_t,
+        (deadline_ns % 1_000_000_000) as libc::c_long,
+    );
+    // With TIMER_ABSTIME an interrupted sleep is resumed with the same deadline.
+    while let Err(Errno::EINTR) = clock_nanosleep(
+        ClockId::CLOCK_MONOTONIC,
+        ClockNanosleepFlags::TIMER_ABSTIME,
+        &deadline,
+    ) {}
 }
 
 /// `mlockall(MCL_CURRENT | MCL_FUTURE)`: every current and future page stays resident.
 pub fn lock_all_memory() -> Result<(), SysError> {
-    // SAFETY: mlockall takes only flags and touches no memory of ours.
-    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-    if rc == 0 {
-        Ok(())
-    } else {
-        let (soft, _) = rlimit(libc::RLIMIT_MEMLOCK);
-        Err(SysError::last(format!(
-            "mlockall(MCL_CURRENT | MCL_FUTURE) refused: needs CAP_IPC_LOCK or a larger \
-             RLIMIT_MEMLOCK (now {})",
-            limit_text(soft)
-        )))
-    }
+    // The errno comes back in the `Result` of this call, before the rlimit is read.
+    mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE).map_err(|errno| {
+        let (soft, _) = rlimit(Resource::RLIMIT_MEMLOCK);
+        SysError::from_errno(
+            format!(
+                "mlockall(MCL_CURRENT | MCL_FUTURE) refused: needs CAP_IPC_LOCK or a larger \
+                 RLIMIT_MEMLOCK (now {})",
+                limit_text(soft)
+            ),
+            errno,
+        )
+    })
 }
 
 /// Touches `bytes` of stack below the caller so that the pages exist before the loop runs.
@@ -108,13 +105,15 @@ pub fn set_fifo_priority(priority: i32) -> Result<(), SysError> {
     let param = libc::sched_param {
         sched_priority: priority,
     };
+    // nix 0.29 has no `sched_setscheduler`/`sched_param`; pthread_setschedparam returns its
+    // error number instead of setting errno, so nothing that runs later can overwrite it.
     // SAFETY: `pthread_self()` is the calling thread, always valid; `param` is a valid
     // `sched_param` that outlives the call, which only reads it.
     let rc = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
     if rc == 0 {
         Ok(())
     } else {
-        let (soft, _) = rlimit(libc::RLIMIT_RTPRIO);
+        let (soft, _) = rlimit(Resource::RLIMIT_RTPRIO);
         Err(SysError {
             what: format!(
                 "SCHED_FIFO priority {priority} refused: needs CAP_SYS_NICE or RLIMIT_RTPRIO >= \
@@ -154,28 +153,19 @@ impl CpuDmaLatency {
 
 /// Minor and major page faults of the calling thread so far (`getrusage(RUSAGE_THREAD)`).
 pub fn thread_page_faults() -> (u64, u64) {
-    // SAFETY: `rusage` is plain old data; all-zero is a valid value.
-    let mut usage: libc::rusage = unsafe { core::mem::zeroed() };
-    // SAFETY: `usage` is a valid, writable `rusage` owned by this frame; the call only writes it.
-    let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut usage) };
-    if rc != 0 {
-        return (0, 0);
+    match getrusage(UsageWho::RUSAGE_THREAD) {
+        Ok(usage) => (
+            usage.minor_page_faults() as u64,
+            usage.major_page_faults() as u64,
+        ),
+        Err(_) => (0, 0),
     }
-    (usage.ru_minflt as u64, usage.ru_majflt as u64)
 }
 
-/// The soft and hard value of an rlimit (`RLIM_INFINITY` is `u64::MAX`).
-pub fn rlimit(resource: libc::__rlimit_resource_t) -> (u64, u64) {
-    let mut limit = libc::rlimit {
-        rlim_cur: 0,
-        rlim_max: 0,
-    };
-    // SAFETY: `limit` is a valid, writable `rlimit`; the call only writes it.
-    let rc = unsafe { libc::getrlimit(resource, &mut limit) };
-    if rc != 0 {
-        return (0, 0);
-    }
-    (limit.rlim_cur, limit.rlim_max)
+/// The soft and hard value of an rlimit (`RLIM_INFINITY` is `u64::MAX`); `(0, 0)` if it
+/// cannot be read.
+pub fn rlimit(resource: Resource) -> (u64, u64) {
+    getrlimit(resource).unwrap_or((0, 0))
 }
 
 fn limit_text(value: u64) -> String {
