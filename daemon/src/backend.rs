@@ -377,42 +377,47 @@ impl PlantIo for Plant {
     }
 }
 
+/// What [`open_plant`] opens, built from the configuration once
+/// (`DaemonConfig::plant_settings`): the RT thread never sees the configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlantSettings {
+    /// Shared memory with the plant simulator (or a bridge speaking its ABI).
+    Iceoryx2 {
+        /// Service prefix (`backend.instance`).
+        instance: String,
+        /// How long to wait for the plant's services (`None`: forever).
+        open_timeout: Option<Duration>,
+        /// The daemon's joint names, in order (checked against the plant's).
+        joint_names: Vec<String>,
+    },
+    /// SocketCAN CiA 402 drives, with the lockstep adjustment already applied.
+    Can(crate::can_backend::CanSettings),
+}
+
 /// Opens the configured backend: the iceoryx2 ports (waiting for the plant), or the CAN
 /// socket followed by the bring-up of every drive to Operation enabled. Runs in the RT
 /// thread before its loop; `can_reporter` receives the CAN counters and faults.
 pub fn open_plant(
-    config: &crate::config::DaemonConfig,
+    settings: &PlantSettings,
     lockstep: bool,
     node_name: &str,
     cancel: &AtomicBool,
     can_reporter: Option<crate::can_backend::CanReporter>,
 ) -> Result<Plant, BackendError> {
-    use crate::can_backend::{CanBackend, CanBackendError, CanSettings};
-    match config.backend.kind {
-        crate::config::BackendKind::Iceoryx2 => {
-            let timeout = (config.backend.open_timeout_s > 0.0)
-                .then(|| Duration::from_secs_f64(config.backend.open_timeout_s));
-            let ports = PlantPorts::open(&config.backend.instance, node_name, timeout, cancel)?;
-            let joint_names: Vec<String> = config
-                .joints
-                .iter()
-                .map(|joint| joint.name.clone())
-                .collect();
-            ports.check_plant(&config.backend.instance, lockstep, &joint_names)?;
+    use crate::can_backend::{CanBackend, CanBackendError};
+    match settings {
+        PlantSettings::Iceoryx2 {
+            instance,
+            open_timeout,
+            joint_names,
+        } => {
+            let ports = PlantPorts::open(instance, node_name, *open_timeout, cancel)?;
+            ports.check_plant(instance, lockstep, joint_names)?;
             Ok(Plant::from(ports))
         }
-        crate::config::BackendKind::Can => {
-            let config_error = |(key, message): (String, String)| {
-                BackendError::Can(CanBackendError::Config(format!("{key}: {message}")))
-            };
-            let mut settings = CanSettings::from_config(config).map_err(config_error)?;
-            if lockstep {
-                settings = settings
-                    .lockstep(u64::from(config.cycle.lockstep_timeout_ms) * 1_000_000)
-                    .map_err(config_error)?;
-            }
+        PlantSettings::Can(settings) => {
             let mut backend =
-                CanBackend::open(&settings, can_reporter).map_err(BackendError::Can)?;
+                CanBackend::open(settings, can_reporter).map_err(BackendError::Can)?;
             // SDO steps at one per period, plus the enable timeout and a margin (in lockstep
             // a step may wait its whole receive window).
             let step_ns = if settings.lockstep {

@@ -30,15 +30,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::time::Duration;
 
-use serde::Deserialize;
 use tdcim_can::busload::{BusLoad, BusLoadInput, DEFAULT_LOAD_BUDGET};
 use tdcim_can::cia402::DriveState;
 use tdcim_can::frame::{Cob, FrameBuffer};
 use tdcim_can::master::{
-    AxisConfig, AxisFault, FrameDisposition, IdentityPin, MAX_AXES, Master, MasterConfig,
-    MasterFault, MasterPhase,
+    AxisConfig, AxisFault, FrameDisposition, MAX_AXES, Master, MasterConfig, MasterFault,
+    MasterPhase,
 };
-use tdcim_can::scaling::AxisScaling;
 use tdcim_can::socket::{
     CAN_ERR_ALL_CLASSES, CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_PASSIVE, RxEvent, SocketLink,
     TxError,
@@ -68,63 +66,6 @@ const OUT_CAPACITY: usize = 4 * MAX_AXES + 8;
 // Configuration
 // ----------------------------------------------------------------------------------------
 
-/// One `[[backend.axes]]` entry: the scaling of the drive of one joint.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CanAxisSection {
-    /// Encoder increments per motor revolution (`0x6064` units).
-    pub counts_per_rev: u32,
-    /// Motor revolutions per joint revolution.
-    pub gear_ratio: f64,
-    /// Motor rated torque `0x6076`, mNm (read back from the drive and compared).
-    pub rated_torque_mnm: u32,
-    /// `identity = { vendor_id = 0x…, product_code = 0x…, revision = 0x… }`: the identity
-    /// `0x1018` the drive must report (each key optional); a mismatch fails the bring-up.
-    #[serde(default)]
-    pub identity: Option<CanIdentityPin>,
-}
-
-/// The `identity` pin of one `[[backend.axes]]` entry.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CanIdentityPin {
-    /// Required vendor id `0x1018:01`.
-    pub vendor_id: Option<u32>,
-    /// Required product code `0x1018:02`.
-    pub product_code: Option<u32>,
-    /// Required revision number `0x1018:03`.
-    pub revision: Option<u32>,
-}
-
-/// Default `backend.interface`.
-pub fn default_interface() -> String {
-    "can0".into()
-}
-/// Default `backend.bitrate`, bit/s.
-pub fn default_bitrate() -> u32 {
-    1_000_000
-}
-/// Default `backend.miss_limit`.
-pub fn default_miss_limit() -> u32 {
-    2
-}
-/// Default `backend.heartbeat_ms`.
-pub fn default_heartbeat_ms() -> u16 {
-    100
-}
-/// Default `backend.heartbeat_timeout_ms`.
-pub fn default_heartbeat_timeout_ms() -> u32 {
-    300
-}
-/// Default `backend.sdo_timeout_ms`.
-pub fn default_sdo_timeout_ms() -> u32 {
-    100
-}
-/// Default `backend.enable_timeout_ms`.
-pub fn default_enable_timeout_ms() -> u32 {
-    2000
-}
-
 /// Everything the CAN backend needs, validated.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CanSettings {
@@ -147,122 +88,6 @@ pub struct CanSettings {
 }
 
 impl CanSettings {
-    /// Builds and checks the settings from the `[backend]` section; errors name the key.
-    pub fn from_config(
-        config: &crate::config::DaemonConfig,
-    ) -> Result<CanSettings, (String, String)> {
-        let backend = &config.backend;
-        let fail = |key: &str, message: String| Err((key.to_string(), message));
-        if backend.interface.is_empty() || backend.interface.len() > 15 {
-            return fail(
-                "backend.interface",
-                format!(
-                    "`{}` is invalid, expected an interface name of 1..=15 characters",
-                    backend.interface
-                ),
-            );
-        }
-        let n_joints = config.n_joints();
-        if backend.nodes.len() != n_joints {
-            return fail(
-                "backend.nodes",
-                format!(
-                    "{} node ids for {n_joints} joints, expected one node id per joint",
-                    backend.nodes.len()
-                ),
-            );
-        }
-        if n_joints > MAX_AXES {
-            return fail(
-                "backend.nodes",
-                format!("{n_joints} axes, at most {MAX_AXES} per bus"),
-            );
-        }
-        if backend.axes.len() != n_joints {
-            return fail(
-                "backend.axes",
-                format!(
-                    "{} [[backend.axes]] entries for {n_joints} joints, expected one per joint",
-                    backend.axes.len()
-                ),
-            );
-        }
-        let mut axes = Vec::with_capacity(n_joints);
-        let mut identity_pins = [None; MAX_AXES];
-        for (idx, (&raw, axis)) in backend.nodes.iter().zip(&backend.axes).enumerate() {
-            if let Some(pin) = axis.identity {
-                identity_pins[idx] = Some(IdentityPin {
-                    vendor_id: pin.vendor_id,
-                    product_code: pin.product_code,
-                    revision: pin.revision,
-                });
-            }
-            let node = match NodeId::new(raw) {
-                Ok(node) => node,
-                Err(error) => return fail(&format!("backend.nodes[{idx}]"), error.to_string()),
-            };
-            if backend.nodes[..idx].contains(&raw) {
-                return fail(
-                    &format!("backend.nodes[{idx}]"),
-                    format!("node {raw} is given twice"),
-                );
-            }
-            let scaling =
-                match AxisScaling::new(axis.counts_per_rev, axis.gear_ratio, axis.rated_torque_mnm)
-                {
-                    Ok(scaling) => scaling,
-                    Err(error) => return fail(&format!("backend.axes[{idx}]"), error.to_string()),
-                };
-            axes.push(AxisConfig { node, scaling });
-        }
-        if !(10_000..=1_000_000).contains(&backend.bitrate) {
-            return fail(
-                "backend.bitrate",
-                format!(
-                    "{} is invalid, expected 10000..=1000000 bit/s (classic CAN)",
-                    backend.bitrate
-                ),
-            );
-        }
-        if backend.miss_limit == 0 {
-            return fail("backend.miss_limit", "0 is invalid, expected >= 1".into());
-        }
-        let period_ns = config.period().0;
-        if !period_ns.is_multiple_of(1000) {
-            return fail(
-                "loop.rate_hz",
-                format!(
-                    "{} Hz gives a SYNC period of {period_ns} ns, expected a whole number of µs",
-                    config.cycle.rate_hz
-                ),
-            );
-        }
-        let mut master = MasterConfig::new(period_ns);
-        master.velocity_tpdo = backend.velocity_tpdo;
-        master.max_missed_tpdo_cycles = backend.miss_limit;
-        master.heartbeat_producer_ms = backend.heartbeat_ms;
-        master.heartbeat_timeout_ns = u64::from(backend.heartbeat_timeout_ms) * 1_000_000;
-        master.sdo_timeout_ns = u64::from(backend.sdo_timeout_ms).max(1) * 1_000_000;
-        master.enable_timeout_ns = u64::from(backend.enable_timeout_ms).max(1) * 1_000_000;
-        master.identity_pins = identity_pins;
-        if let Err(error) = Master::new(master, &axes) {
-            return fail("backend", error.to_string());
-        }
-        let settings = CanSettings {
-            interface: backend.interface.clone(),
-            bitrate: backend.bitrate,
-            axes,
-            master,
-            receive_window_ns: u64::from(config.cycle.sensor_deadline_us) * 1_000,
-            rate_hz: config.cycle.rate_hz,
-            lockstep: false,
-        };
-        if let Err(message) = settings.bus_load() {
-            return fail("backend", message);
-        }
-        Ok(settings)
-    }
-
     /// The settings for lockstep (`tdcimd --lockstep` over CAN): drives that integrate one
     /// period per SYNC, as `tdcim-plant-sim serve --can` does, so that the next SYNC goes out
     /// as soon as the loop has answered instead of on the wall clock. Every SYNC waits up to

@@ -260,37 +260,37 @@ pub struct BackendSection {
     #[serde(default = "default_backend")]
     pub kind: BackendKind,
     /// CAN: the SocketCAN interface.
-    #[serde(default = "crate::can_backend::default_interface")]
+    #[serde(default = "default_interface")]
     pub interface: String,
     /// CAN: node id of each joint's drive, in joint order.
     #[serde(default)]
     pub nodes: Vec<u8>,
     /// CAN: bit rate of the bus, bit/s (for the bus-load check; the interface is set up
     /// outside the daemon).
-    #[serde(default = "crate::can_backend::default_bitrate")]
+    #[serde(default = "default_bitrate")]
     pub bitrate: u32,
     /// CAN: map a second TPDO with the velocity actual value (else velocity is the
     /// difference of positions).
     #[serde(default)]
     pub velocity_tpdo: bool,
     /// CAN: cycles in a row without a drive's TPDO that make a fault.
-    #[serde(default = "crate::can_backend::default_miss_limit")]
+    #[serde(default = "default_miss_limit")]
     pub miss_limit: u32,
     /// CAN: producer heartbeat of every drive, ms (0: off).
-    #[serde(default = "crate::can_backend::default_heartbeat_ms")]
+    #[serde(default = "default_heartbeat_ms")]
     pub heartbeat_ms: u16,
     /// CAN: a drive's heartbeat missing this long is a fault, ms.
-    #[serde(default = "crate::can_backend::default_heartbeat_timeout_ms")]
+    #[serde(default = "default_heartbeat_timeout_ms")]
     pub heartbeat_timeout_ms: u32,
     /// CAN: time for each bring-up SDO answer, ms.
-    #[serde(default = "crate::can_backend::default_sdo_timeout_ms")]
+    #[serde(default = "default_sdo_timeout_ms")]
     pub sdo_timeout_ms: u32,
     /// CAN: time from NMT start until every drive is Operation enabled, ms.
-    #[serde(default = "crate::can_backend::default_enable_timeout_ms")]
+    #[serde(default = "default_enable_timeout_ms")]
     pub enable_timeout_ms: u32,
     /// CAN: `[[backend.axes]]`, the scaling of each joint's drive, in joint order.
     #[serde(default)]
-    pub axes: Vec<crate::can_backend::CanAxisSection>,
+    pub axes: Vec<CanAxisSection>,
     /// Service prefix: services are `<instance>/tdcim/...`; empty for the plain names.
     #[serde(default)]
     pub instance: String,
@@ -313,20 +313,77 @@ impl Default for BackendSection {
     fn default() -> Self {
         BackendSection {
             kind: default_backend(),
-            interface: crate::can_backend::default_interface(),
+            interface: default_interface(),
             nodes: Vec::new(),
-            bitrate: crate::can_backend::default_bitrate(),
+            bitrate: default_bitrate(),
             velocity_tpdo: false,
-            miss_limit: crate::can_backend::default_miss_limit(),
-            heartbeat_ms: crate::can_backend::default_heartbeat_ms(),
-            heartbeat_timeout_ms: crate::can_backend::default_heartbeat_timeout_ms(),
-            sdo_timeout_ms: crate::can_backend::default_sdo_timeout_ms(),
-            enable_timeout_ms: crate::can_backend::default_enable_timeout_ms(),
+            miss_limit: default_miss_limit(),
+            heartbeat_ms: default_heartbeat_ms(),
+            heartbeat_timeout_ms: default_heartbeat_timeout_ms(),
+            sdo_timeout_ms: default_sdo_timeout_ms(),
+            enable_timeout_ms: default_enable_timeout_ms(),
             axes: Vec::new(),
             instance: String::new(),
             open_timeout_s: default_open_timeout_s(),
         }
     }
+}
+
+/// One `[[backend.axes]]` entry: the scaling of the drive of one joint.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CanAxisSection {
+    /// Encoder increments per motor revolution (`0x6064` units).
+    pub counts_per_rev: u32,
+    /// Motor revolutions per joint revolution.
+    pub gear_ratio: f64,
+    /// Motor rated torque `0x6076`, mNm (read back from the drive and compared).
+    pub rated_torque_mnm: u32,
+    /// `identity = { vendor_id = 0x…, product_code = 0x…, revision = 0x… }`: the identity
+    /// `0x1018` the drive must report (each key optional); a mismatch fails the bring-up.
+    #[serde(default)]
+    pub identity: Option<CanIdentityPin>,
+}
+
+/// The `identity` pin of one `[[backend.axes]]` entry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CanIdentityPin {
+    /// Required vendor id `0x1018:01`.
+    pub vendor_id: Option<u32>,
+    /// Required product code `0x1018:02`.
+    pub product_code: Option<u32>,
+    /// Required revision number `0x1018:03`.
+    pub revision: Option<u32>,
+}
+
+/// Default `backend.interface`.
+pub fn default_interface() -> String {
+    "can0".into()
+}
+/// Default `backend.bitrate`, bit/s.
+pub fn default_bitrate() -> u32 {
+    1_000_000
+}
+/// Default `backend.miss_limit`.
+pub fn default_miss_limit() -> u32 {
+    2
+}
+/// Default `backend.heartbeat_ms`.
+pub fn default_heartbeat_ms() -> u16 {
+    100
+}
+/// Default `backend.heartbeat_timeout_ms`.
+pub fn default_heartbeat_timeout_ms() -> u32 {
+    300
+}
+/// Default `backend.sdo_timeout_ms`.
+pub fn default_sdo_timeout_ms() -> u32 {
+    100
+}
+/// Default `backend.enable_timeout_ms`.
+pub fn default_enable_timeout_ms() -> u32 {
+    2000
 }
 
 /// `[rt]`.
@@ -625,7 +682,7 @@ impl DaemonConfig {
             );
         }
         if self.backend.kind == BackendKind::Can {
-            crate::can_backend::CanSettings::from_config(self)?;
+            self.can_settings()?;
         }
         if let Err(error) = tdcim_shm_types::service_name(&self.backend.instance, "tdcim") {
             return fail("backend.instance", error.to_string());
@@ -1069,7 +1126,7 @@ mbar = 0.0058
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/paper-scara-can.toml");
         let shipped = std::fs::read_to_string(&path).unwrap();
         let config = parse(&shipped).unwrap();
-        let settings = crate::can_backend::CanSettings::from_config(&config).unwrap();
+        let settings = config.can_settings().unwrap();
         assert!(!settings.lockstep);
         assert_eq!(settings.receive_window_ns, 500_000, "sensor_deadline_us");
         let lockstep = settings.lockstep(200_000_000).unwrap();
@@ -1077,7 +1134,8 @@ mbar = 0.0058
         assert_eq!(lockstep.receive_window_ns, 200_000_000);
         let differenced =
             parse(&shipped.replacen("velocity_tpdo = true", "velocity_tpdo = false", 1)).unwrap();
-        let error = crate::can_backend::CanSettings::from_config(&differenced)
+        let error = differenced
+            .can_settings()
             .unwrap()
             .lockstep(200_000_000)
             .unwrap_err();
@@ -1102,7 +1160,7 @@ mbar = 0.0058
             1,
         );
         let config = parse(&pinned).unwrap();
-        let settings = crate::can_backend::CanSettings::from_config(&config).unwrap();
+        let settings = config.can_settings().unwrap();
         assert_eq!(
             settings.master.identity_pins[..2],
             [

@@ -177,10 +177,9 @@ fn log_can(
 fn check_config(path: &Path) -> anyhow::Result<()> {
     let config = DaemonConfig::load(path)?;
     if config.backend.kind == tdcimd::config::BackendKind::Can {
-        let settings =
-            tdcimd::can_backend::CanSettings::from_config(&config).map_err(|(key, message)| {
-                anyhow::anyhow!("{}: key `{key}`: {message}", path.display())
-            })?;
+        let settings = config.can_settings().map_err(|(key, message)| {
+            anyhow::anyhow!("{}: key `{key}`: {message}", path.display())
+        })?;
         match settings.bus_load() {
             Ok(load) => println!(
                 "CAN bus load on {} ({} axes, velocity TPDO {}), budget {:.0} %:\n{load}",
@@ -549,7 +548,8 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     let autostart = initial.is_some() && !cli.no_autostart;
     let (setup_tx, setup_rx) = std::sync::mpsc::channel::<Result<Vec<String>, String>>();
     let rt_status = Arc::clone(&status);
-    let rt_config = config.clone();
+    let rt_section = config.rt.clone();
+    let plant_settings = config.plant_settings(settings.lockstep);
     let safety_limits = config.safety_limits();
     let mut recorder_settings = config.recorder.enabled.then(|| {
         RecorderSettings::new(
@@ -660,13 +660,15 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     let rt_thread = std::thread::Builder::new()
         .name("tdcimd-rt".into())
         .spawn(move || -> Option<(LoopTotals, LoopHistograms)> {
-            let ports = match tdcimd::backend::open_plant(
-                &rt_config,
-                settings.lockstep,
-                "tdcimd-rt",
-                &rt_status.shutdown,
-                can_reporter,
-            ) {
+            let ports = match plant_settings.and_then(|plant_settings| {
+                tdcimd::backend::open_plant(
+                    &plant_settings,
+                    settings.lockstep,
+                    "tdcimd-rt",
+                    &rt_status.shutdown,
+                    can_reporter,
+                )
+            }) {
                 Ok(ports) => ports,
                 Err(tdcimd::backend::BackendError::Cancelled) => {
                     let _ = setup_tx.send(Err(String::new()));
@@ -697,7 +699,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
                     return None;
                 }
             };
-            let report = match tdcimd::realtime::setup_realtime(&rt_config.rt) {
+            let report = match tdcimd::realtime::setup_realtime(&rt_section) {
                 Ok(report) => report,
                 Err(message) => {
                     let _ = setup_tx.send(Err(format!("rt.require_rt = true: {message}")));

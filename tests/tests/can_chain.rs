@@ -22,7 +22,7 @@ use tdcim_control::{ControllerConfig, ControllerKind, Nanos};
 use tdcim_plant_sim::can_drives::{CanDrives, CanDrivesConfig};
 use tdcim_plant_sim::offline;
 use tdcim_plant_sim::scenario::Scenario;
-use tdcimd::can_backend::{CanBackend, CanSettings, monitor_channel};
+use tdcimd::can_backend::{CanBackend, monitor_channel};
 use tdcimd::config::DaemonConfig;
 use tdcimd::ring::{self, Handover, Reference, ReferenceSlot, SharedStatus};
 use tdcimd::rt_loop::{LoopSettings, RtLoop};
@@ -128,7 +128,8 @@ fn circle_over_can(kind: ControllerKind, chain: &Chain) -> CircleRun {
     // Lockstep as `tdcimd --lockstep` runs it: every SYNC, bring-up included, waits for its
     // TPDOs, so the timeout only bounds a stall (a loaded machine can take long to schedule
     // the drive thread).
-    let mut settings = CanSettings::from_config(&daemon_config)
+    let mut settings = daemon_config
+        .can_settings()
         .unwrap()
         .lockstep(2_000_000_000)
         .unwrap();
