@@ -9,7 +9,12 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
+use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError;
+use iceoryx2::service::builder::request_response::RequestResponseOpenOrCreateError;
+use iceoryx2::service::port_factory::server::ServerCreateError;
 use tdcim_control::spline::{JointSpline, SpliceTiming};
 use tdcim_control::trajectory::{ReferenceSample, Trajectory};
 use tdcim_control::{ControllerConfig, ControllerKind, MAX_JOINTS};
@@ -60,8 +65,46 @@ pub struct GatewaySettings {
     pub health: crate::safety_config::HealthSection,
 }
 
-fn iox_error(what: &str, error: impl core::fmt::Debug) -> anyhow::Error {
-    anyhow::anyhow!("{what}: {error:?}")
+/// Why the gateway could not start serving, or could not finish its telemetry CSV (each
+/// variant names the step that failed; iceoryx2's errors are shown as their `Debug` names).
+#[derive(Debug, thiserror::Error)]
+pub enum GatewayError {
+    /// `TDCIMD_TEST_PANIC` names no request kind.
+    #[error("{TEST_PANIC_ENV}={0}: not a request kind")]
+    TestPanicKind(String),
+    /// `tdcimd-gateway` is not a valid iceoryx2 node name.
+    #[error("node name: {0:?}")]
+    NodeName(SemanticStringError),
+    /// The gateway's iceoryx2 node could not be created.
+    #[error("create the gateway node: {0:?}")]
+    CreateNode(NodeCreationFailure),
+    /// The instance gives no valid telemetry service name.
+    #[error("telemetry service name: {0}")]
+    TelemetryServiceName(ServiceNameError),
+    /// A service name is not a valid iceoryx2 service name.
+    #[error("service name: {0:?}")]
+    ServiceName(iceoryx2::service::service_name::ServiceNameError),
+    /// The telemetry service could not be opened or created.
+    #[error("create the telemetry service: {0:?}")]
+    CreateTelemetryService(PublishSubscribeOpenOrCreateError),
+    /// The telemetry publisher could not be created.
+    #[error("create the telemetry publisher: {0:?}")]
+    CreateTelemetryPublisher(PublisherCreateError),
+    /// The instance gives no valid control service name.
+    #[error("control service name: {0}")]
+    ControlServiceName(ServiceNameError),
+    /// The control (request-response) service could not be opened or created.
+    #[error("create the control service: {0:?}")]
+    CreateControlService(RequestResponseOpenOrCreateError),
+    /// The control server could not be created.
+    #[error("create the control server: {0:?}")]
+    CreateControlServer(ServerCreateError),
+    /// The flight recorder's writer could not start.
+    #[error("starting the flight recorder: {0}")]
+    Recorder(std::io::Error),
+    /// The `--telemetry-csv` file could not be finished when the gateway ended.
+    #[error(transparent)]
+    Csv(#[from] crate::csv_output::CsvOutputError),
 }
 
 /// Test-only fault injection: with `TDCIMD_TEST_PANIC=<request kind>` (`dump`, `status`, ...
@@ -77,14 +120,14 @@ pub fn run(
     mut ends: GatewayEnds,
     status: Arc<SharedStatus>,
     serving: std::sync::mpsc::Sender<()>,
-) -> anyhow::Result<()> {
+) -> Result<(), GatewayError> {
     let n_joints = settings.joint_names.len();
     let panic_on = match std::env::var(TEST_PANIC_ENV) {
         Ok(name) => {
             let kind = RequestKind::ALL
                 .into_iter()
                 .find(|kind| kind.name() == name)
-                .ok_or_else(|| anyhow::anyhow!("{TEST_PANIC_ENV}={name}: not a request kind"))?;
+                .ok_or_else(|| GatewayError::TestPanicKind(name.clone()))?;
             tracing::warn!(
                 "{TEST_PANIC_ENV}={name}: the gateway panics on that request (test only)"
             );
@@ -96,19 +139,19 @@ pub fn run(
         .name(
             &"tdcimd-gateway"
                 .try_into()
-                .map_err(|e| iox_error("node name", e))?,
+                .map_err(GatewayError::NodeName)?,
         )
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| iox_error("create the gateway node", e))?;
+        .map_err(GatewayError::CreateNode)?;
     let telemetry_name = service_name(&settings.instance, TELEMETRY_SERVICE)
-        .map_err(|e| anyhow::anyhow!("telemetry service name: {e}"))?;
+        .map_err(GatewayError::TelemetryServiceName)?;
     let telemetry_service = node
         .service_builder(
             &telemetry_name
                 .as_str()
                 .try_into()
-                .map_err(|e| iox_error("service name", e))?,
+                .map_err(GatewayError::ServiceName)?,
         )
         .publish_subscribe::<TelemetryFrame>()
         .max_publishers(1)
@@ -117,19 +160,19 @@ pub fn run(
         .subscriber_max_buffer_size(settings.subscriber_buffer)
         .enable_safe_overflow(true)
         .open_or_create()
-        .map_err(|e| iox_error("create the telemetry service", e))?;
+        .map_err(GatewayError::CreateTelemetryService)?;
     let telemetry = telemetry_service
         .publisher_builder()
         .create()
-        .map_err(|e| iox_error("create the telemetry publisher", e))?;
+        .map_err(GatewayError::CreateTelemetryPublisher)?;
     let control_name = service_name(&settings.instance, CONTROL_SERVICE)
-        .map_err(|e| anyhow::anyhow!("control service name: {e}"))?;
+        .map_err(GatewayError::ControlServiceName)?;
     let control_service = node
         .service_builder(
             &control_name
                 .as_str()
                 .try_into()
-                .map_err(|e| iox_error("service name", e))?,
+                .map_err(GatewayError::ServiceName)?,
         )
         .request_response::<ClientRequest, ClientResponse>()
         .max_servers(1)
@@ -141,7 +184,7 @@ pub fn run(
         // connection of a client that went away (see `ControlChannel`).
         .enable_fire_and_forget_requests(true)
         .open_or_create()
-        .map_err(|e| iox_error("create the control service", e))?;
+        .map_err(GatewayError::CreateControlService)?;
     let expired_connection_buffer = node
         .config()
         .defaults
@@ -168,7 +211,7 @@ pub fn run(
         recorder: match settings.recorder {
             Some(recorder_settings) => Some(
                 recorder::FlightRecorder::new(recorder_settings, Arc::clone(&status))
-                    .map_err(|e| anyhow::anyhow!("starting the flight recorder: {e}"))?,
+                    .map_err(GatewayError::Recorder)?,
             ),
             None => None,
         },
@@ -304,11 +347,14 @@ struct ControlChannel {
 }
 
 impl ControlChannel {
-    fn new(service: ControlService, expired_connection_buffer: usize) -> anyhow::Result<Self> {
+    fn new(
+        service: ControlService,
+        expired_connection_buffer: usize,
+    ) -> Result<Self, GatewayError> {
         let server = service
             .server_builder()
             .create()
-            .map_err(|e| iox_error("create the control server", e))?;
+            .map_err(GatewayError::CreateControlServer)?;
         let capacity = expired_connection_buffer + CONTROL_MAX_CLIENTS;
         // Margin for ports that come and go between two looks at the client list.
         let recreate_after = capacity

@@ -649,7 +649,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         // The gateway ended during its setup: nothing moved yet.
         status.loop_ended.store(true, Ordering::Release);
         return match gateway_thread.join() {
-            Ok(Err(error)) => Err(error.context("gateway")),
+            Ok(Err(error)) => Err(anyhow::Error::new(error).context("gateway")),
             Ok(Ok(())) => anyhow::bail!("the gateway ended before it served"),
             Err(_) => anyhow::bail!("the gateway thread panicked"),
         };
@@ -794,7 +794,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         if let Some(handle) = gateway_thread.take_if(|handle| handle.is_finished()) {
             let cause = match handle.join() {
                 Ok(Ok(())) => "it returned".to_string(),
-                Ok(Err(error)) => format!("{error:#}"),
+                Ok(Err(error)) => format!("{:#}", anyhow::Error::new(error)),
                 Err(_) => "it panicked".to_string(),
             };
             if !status.loop_ended.load(Ordering::Acquire) {
@@ -831,7 +831,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     }
     match gateway_result {
         None | Some(Ok(Ok(()))) => {}
-        Some(Ok(Err(error))) => return Err(error.context("gateway")),
+        Some(Ok(Err(error))) => return Err(anyhow::Error::new(error).context("gateway")),
         Some(Err(_)) => anyhow::bail!("the gateway thread panicked"),
     }
     if let Some(message) = setup_failed {

@@ -12,22 +12,43 @@ pub struct RtSetupReport {
     pub dma_latency: Option<sys::CpuDmaLatency>,
 }
 
+/// A real-time setting that could not be applied (with `rt.require_rt`, the first one ends
+/// the setup; otherwise its text becomes a warning).
+#[derive(Debug, thiserror::Error)]
+pub enum RtSetupError {
+    /// `mlockall` was refused.
+    #[error("{0}")]
+    LockMemory(sys::SysError),
+    /// The RT thread could not be pinned to `rt.cpu`.
+    #[error("could not pin the RT thread to CPU {cpu}")]
+    Pin {
+        /// The configured CPU.
+        cpu: usize,
+    },
+    /// SCHED_FIFO at `rt.priority` was refused.
+    #[error("{0}")]
+    FifoPriority(sys::SysError),
+    /// `/dev/cpu_dma_latency` could not be held at 0 µs.
+    #[error("{0}")]
+    CpuDmaLatency(sys::SysError),
+}
+
 /// Applies the real-time settings to the calling thread; with `require_rt` the first failure
 /// is an error, otherwise failures become warnings.
-pub fn setup_realtime(rt: &crate::config::RtSection) -> Result<RtSetupReport, String> {
+pub fn setup_realtime(rt: &crate::config::RtSection) -> Result<RtSetupReport, RtSetupError> {
     let mut report = RtSetupReport::default();
-    let problem = |message: String, report: &mut RtSetupReport| -> Result<(), String> {
+    let problem = |error: RtSetupError, report: &mut RtSetupReport| -> Result<(), RtSetupError> {
         if rt.require_rt {
-            Err(message)
+            Err(error)
         } else {
-            report.warnings.push(message);
+            report.warnings.push(error.to_string());
             Ok(())
         }
     };
     if rt.lock_memory
         && let Err(error) = sys::lock_all_memory()
     {
-        problem(error.to_string(), &mut report)?;
+        problem(RtSetupError::LockMemory(error), &mut report)?;
     }
     sys::prefault_stack(rt.stack_prefault_bytes);
     if let Some(cpu) = rt.cpu {
@@ -36,19 +57,16 @@ pub fn setup_realtime(rt: &crate::config::RtSection) -> Result<RtSetupReport, St
             .map(core_affinity::set_for_current)
             .unwrap_or(false);
         if !pinned {
-            problem(
-                format!("could not pin the RT thread to CPU {cpu}"),
-                &mut report,
-            )?;
+            problem(RtSetupError::Pin { cpu }, &mut report)?;
         }
     }
     if let Err(error) = sys::set_fifo_priority(rt.priority) {
-        problem(error.to_string(), &mut report)?;
+        problem(RtSetupError::FifoPriority(error), &mut report)?;
     }
     if rt.cpu_dma_latency {
         match sys::CpuDmaLatency::hold_zero() {
             Ok(guard) => report.dma_latency = Some(guard),
-            Err(error) => problem(error.to_string(), &mut report)?,
+            Err(error) => problem(RtSetupError::CpuDmaLatency(error), &mut report)?,
         }
     }
     Ok(report)
