@@ -391,7 +391,7 @@ pub enum PlantSettings {
         joint_names: Vec<String>,
     },
     /// SocketCAN CiA 402 drives, with the lockstep adjustment already applied.
-    Can(crate::can_backend::CanSettings),
+    Can(Box<crate::can_backend::CanSettings>),
 }
 
 /// Opens the configured backend: the iceoryx2 ports (waiting for the plant), or the CAN

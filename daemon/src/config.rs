@@ -1151,6 +1151,42 @@ mbar = 0.0058
     }
 
     #[test]
+    fn plant_settings_carry_what_the_rt_thread_opens() {
+        use crate::backend::{BackendError, PlantSettings};
+        let config = parse(&format!("[backend]\ninstance = \"t1\"\n{MINIMAL}")).unwrap();
+        assert_eq!(
+            config.plant_settings(true).unwrap(),
+            PlantSettings::Iceoryx2 {
+                instance: "t1".to_string(),
+                open_timeout: Some(std::time::Duration::from_secs(60)),
+                joint_names: vec!["shoulder".to_string(), "elbow".to_string()],
+            }
+        );
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/paper-scara-can.toml");
+        let shipped = std::fs::read_to_string(&path).unwrap();
+        let can = parse(&shipped).unwrap();
+        match can.plant_settings(true).unwrap() {
+            PlantSettings::Can(settings) => assert!(settings.lockstep),
+            other => panic!("{other:?}"),
+        }
+        // Lockstep refused: the backend's configuration error, as the RT thread reports it.
+        let differenced =
+            parse(&shipped.replacen("velocity_tpdo = true", "velocity_tpdo = false", 1)).unwrap();
+        assert!(matches!(
+            differenced.plant_settings(false).unwrap(),
+            PlantSettings::Can(_)
+        ));
+        let error = differenced.plant_settings(true).unwrap_err();
+        assert!(matches!(error, BackendError::Can(_)));
+        assert!(
+            error
+                .to_string()
+                .contains("backend.velocity_tpdo: false is invalid with --lockstep"),
+            "{error}"
+        );
+    }
+
+    #[test]
     fn can_identity_pin_reaches_the_master_and_bad_keys_are_named() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/paper-scara-can.toml");
         let shipped = std::fs::read_to_string(&path).unwrap();

@@ -225,7 +225,7 @@ impl DaemonConfig {
                         .lockstep(u64::from(self.cycle.lockstep_timeout_ms) * 1_000_000)
                         .map_err(config_error)?;
                 }
-                Ok(PlantSettings::Can(settings))
+                Ok(PlantSettings::Can(Box::new(settings)))
             }
         }
     }
