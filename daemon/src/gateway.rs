@@ -770,7 +770,7 @@ impl ServerState {
                 Some(recorder) => {
                     let path = recorder
                         .dump()
-                        .map_err(|message| (REJECT_INTERNAL, message))?;
+                        .map_err(|error| (REJECT_INTERNAL, error.to_string()))?;
                     let path = path.display().to_string();
                     let message = format!(
                         "flight recorder: capturing into {path}; `status` names it once it is \

@@ -567,7 +567,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
             std::env::var("XDG_STATE_HOME").ok().as_deref(),
             std::env::var("HOME").ok().as_deref(),
         );
-        let line = recorder.choose_dir(state_dir).map_err(anyhow::Error::msg)?;
+        let line = recorder.choose_dir(state_dir).map_err(anyhow::Error::new)?;
         info!("{line}");
     }
     let telemetry_csv = match &cli.telemetry_csv {

@@ -37,6 +37,96 @@ use crate::csv_output::LogLimit;
 use crate::health::HealthSnapshot;
 use crate::ring::{SharedStatus, TelemetryRecord};
 
+/// What [`RecorderSettings::probe`] tried in the directory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DirStep {
+    /// Creating the directory (and its parents).
+    Create,
+    /// Writing the probe file.
+    Write,
+    /// Removing the probe file.
+    Remove,
+}
+
+impl core::fmt::Display for DirStep {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            DirStep::Create => "cannot create it",
+            DirStep::Write => "cannot write a file in it",
+            DirStep::Remove => "cannot remove a file in it",
+        })
+    }
+}
+
+/// The recorder's directory cannot hold its files.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "recorder.dir {}: {step}: {os_error} (make it writable for tdcimd, or set \
+     recorder.enabled = false)",
+    dir.display()
+)]
+pub struct RecorderDirError {
+    /// The directory.
+    pub dir: PathBuf,
+    /// What failed in it.
+    pub step: DirStep,
+    /// The OS error.
+    pub os_error: std::io::Error,
+}
+
+/// Why [`RecorderSettings::choose_dir`] found no directory.
+#[derive(Debug, thiserror::Error)]
+pub enum ChooseDirError {
+    /// The configured directory is refused (it is never replaced).
+    #[error("{0}")]
+    Refused(RecorderDirError),
+    /// The default directory is refused and there is no user state directory.
+    #[error(
+        "{0}; no user state directory to fall back to (set XDG_STATE_HOME or HOME, or \
+         recorder.dir)"
+    )]
+    NoFallback(RecorderDirError),
+    /// The default directory and the user's state directory are both refused.
+    #[error("{system}; and {fallback}")]
+    FallbackRefused {
+        /// Why the default directory was refused.
+        system: RecorderDirError,
+        /// Why the user's state directory was refused.
+        fallback: RecorderDirError,
+    },
+}
+
+/// Why a capture could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum CaptureError {
+    /// [`MAX_PENDING`] captures are being written already.
+    #[error("flight recorder: {} not captured: {MAX_PENDING} captures are pending already", path.display())]
+    Busy {
+        /// The capture's file.
+        path: PathBuf,
+    },
+    /// The capture's `.tmp` file could not be created.
+    #[error("flight recorder: cannot create {}: {os_error}", tmp.display())]
+    Create {
+        /// The `.tmp` file.
+        tmp: PathBuf,
+        /// The OS error.
+        os_error: std::io::Error,
+    },
+}
+
+impl CaptureError {
+    /// The reason alone, as the failure log line gives it.
+    fn reason(&self) -> String {
+        match self {
+            CaptureError::Busy { .. } => format!("{MAX_PENDING} captures are pending already"),
+            CaptureError::Create { tmp, os_error } => {
+                format!("cannot create {}: {os_error}", tmp.display())
+            }
+        }
+    }
+}
+
 /// Where and how much to record.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RecorderSettings {
@@ -111,40 +201,34 @@ impl RecorderSettings {
 
     /// Checks at start that files can be created in the directory (creating it if needed):
     /// writes and removes a probe file. The error names the directory and the OS error.
-    pub fn probe(&self) -> Result<(), String> {
-        let dir = &self.dir;
-        let refuse = |what: &str, error: std::io::Error| {
-            format!(
-                "recorder.dir {}: {what}: {error} (make it writable for tdcimd, or set \
-                 recorder.enabled = false)",
-                dir.display()
-            )
+    pub fn probe(&self) -> Result<(), RecorderDirError> {
+        let refuse = |step: DirStep, os_error: std::io::Error| RecorderDirError {
+            dir: self.dir.clone(),
+            step,
+            os_error,
         };
-        std::fs::create_dir_all(dir).map_err(|error| refuse("cannot create it", error))?;
-        let probe = dir.join(format!(".{}.probe", self.prefix));
+        std::fs::create_dir_all(&self.dir).map_err(|error| refuse(DirStep::Create, error))?;
+        let probe = self.dir.join(format!(".{}.probe", self.prefix));
         let written = std::fs::File::create(&probe).and_then(|mut file| {
             file.write_all(b"tdcimd probe\n")
                 .and_then(|()| file.sync_all())
         });
         let removed = std::fs::remove_file(&probe);
-        written.map_err(|error| refuse("cannot write a file in it", error))?;
-        removed.map_err(|error| refuse("cannot remove a file in it", error))
+        written.map_err(|error| refuse(DirStep::Write, error))?;
+        removed.map_err(|error| refuse(DirStep::Remove, error))
     }
 
     /// Settles the directory before any thread starts: `dir` if this user may write there;
     /// else, when `dir` was not configured, the user's state directory `state_dir` (see
     /// [`user_state_dir`]). Returns the line the daemon logs at start, naming where.
-    pub fn choose_dir(&mut self, state_dir: Option<PathBuf>) -> Result<String, String> {
+    pub fn choose_dir(&mut self, state_dir: Option<PathBuf>) -> Result<String, ChooseDirError> {
         let refused = match self.probe() {
             Ok(()) => return Ok(format!("flight recorder: {}", self.dir.display())),
-            Err(error) if self.dir_configured => return Err(error),
+            Err(error) if self.dir_configured => return Err(ChooseDirError::Refused(error)),
             Err(error) => error,
         };
         let Some(state_dir) = state_dir else {
-            return Err(format!(
-                "{refused}; no user state directory to fall back to (set XDG_STATE_HOME or HOME, \
-                 or recorder.dir)"
-            ));
+            return Err(ChooseDirError::NoFallback(refused));
         };
         let system_dir = std::mem::replace(&mut self.dir, state_dir);
         match self.probe() {
@@ -153,7 +237,10 @@ impl RecorderSettings {
                 self.dir.display(),
                 system_dir.display()
             )),
-            Err(error) => Err(format!("{refused}; and {error}")),
+            Err(fallback) => Err(ChooseDirError::FallbackRefused {
+                system: refused,
+                fallback,
+            }),
         }
     }
 
@@ -338,7 +425,7 @@ impl FlightRecorder {
 
     /// A client asked for a dump: returns the path it will have once written, or why it
     /// cannot be captured.
-    pub fn dump(&mut self) -> Result<PathBuf, String> {
+    pub fn dump(&mut self) -> Result<PathBuf, CaptureError> {
         let cycle = self.last_cycle;
         let path = self.settings.dump_path(cycle);
         self.start(path.clone(), cycle)?;
@@ -347,14 +434,11 @@ impl FlightRecorder {
 
     /// Creates the capture's `.tmp` file and waits for the post-trigger cycles; a failure is
     /// counted, logged and returned.
-    fn start(&mut self, path: PathBuf, trigger_cycle: u64) -> Result<(), String> {
+    fn start(&mut self, path: PathBuf, trigger_cycle: u64) -> Result<(), CaptureError> {
         if self.pending.len() >= MAX_PENDING {
             let message = format!("{MAX_PENDING} captures are pending already");
             failed(&self.status, &mut self.log, &path, &message);
-            return Err(format!(
-                "flight recorder: {} not captured: {message}",
-                path.display()
-            ));
+            return Err(CaptureError::Busy { path });
         }
         if self.pending.iter().any(|pending| pending.path == path) {
             // A second trigger in the same cycle is the same capture.
@@ -363,10 +447,10 @@ impl FlightRecorder {
         let tmp = tmp_path(&path);
         let file = match std::fs::File::create(&tmp) {
             Ok(file) => file,
-            Err(error) => {
-                let message = format!("cannot create {}: {error}", tmp.display());
-                failed(&self.status, &mut self.log, &path, &message);
-                return Err(format!("flight recorder: {message}"));
+            Err(os_error) => {
+                let error = CaptureError::Create { tmp, os_error };
+                failed(&self.status, &mut self.log, &path, &error.reason());
+                return Err(error);
             }
         };
         self.pending.push(Pending {
@@ -581,7 +665,7 @@ mod tests {
         recorder.push(&record, HealthSnapshot::default());
         // The directory disappears after the start-up probe.
         std::fs::remove_dir_all(&dir).unwrap();
-        let error = recorder.dump().unwrap_err();
+        let error = recorder.dump().unwrap_err().to_string();
         let tmp = tmp_path(&settings.dump_path(7));
         assert_eq!(
             error,
@@ -607,7 +691,7 @@ mod tests {
             post_wall: Duration::from_secs(1),
             joint_names: vec!["a".into()],
         };
-        let error = settings.probe().unwrap_err();
+        let error = settings.probe().unwrap_err().to_string();
         assert!(
             error.starts_with("recorder.dir /proc/tdcimd-recordings: cannot create it: "),
             "{error}"
@@ -647,7 +731,8 @@ mod tests {
         settings.dir = PathBuf::from("/proc/tdcimd-recordings");
         let error = settings
             .choose_dir(Some(PathBuf::from("/proc/tdcimd-state")))
-            .unwrap_err();
+            .unwrap_err()
+            .to_string();
         assert!(
             error.starts_with("recorder.dir /proc/tdcimd-recordings: cannot create it: ")
                 && error.contains("; and recorder.dir /proc/tdcimd-state: cannot create it: "),
@@ -657,7 +742,10 @@ mod tests {
         let mut configured = settings.clone();
         configured.dir = PathBuf::from("/proc/tdcimd-recordings");
         configured.dir_configured = true;
-        let error = configured.choose_dir(Some(fallback.clone())).unwrap_err();
+        let error = configured
+            .choose_dir(Some(fallback.clone()))
+            .unwrap_err()
+            .to_string();
         assert!(
             error.starts_with("recorder.dir /proc/tdcimd-recordings: "),
             "{error}"
