@@ -63,10 +63,10 @@ pub const ERROR_MASK: u32 = CAN_ERR_ALL_CLASSES;
 const OUT_CAPACITY: usize = 4 * MAX_AXES + 8;
 
 // ----------------------------------------------------------------------------------------
-// Configuration
+// Settings (built from the configuration by `DaemonConfig::can_settings`)
 // ----------------------------------------------------------------------------------------
 
-/// Everything the CAN backend needs, validated.
+/// Everything the CAN backend needs, validated (`DaemonConfig::can_settings` builds it).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CanSettings {
     /// SocketCAN interface.

@@ -358,31 +358,31 @@ pub struct CanIdentityPin {
 }
 
 /// Default `backend.interface`.
-pub fn default_interface() -> String {
+fn default_interface() -> String {
     "can0".into()
 }
 /// Default `backend.bitrate`, bit/s.
-pub fn default_bitrate() -> u32 {
+fn default_bitrate() -> u32 {
     1_000_000
 }
 /// Default `backend.miss_limit`.
-pub fn default_miss_limit() -> u32 {
+fn default_miss_limit() -> u32 {
     2
 }
 /// Default `backend.heartbeat_ms`.
-pub fn default_heartbeat_ms() -> u16 {
+fn default_heartbeat_ms() -> u16 {
     100
 }
 /// Default `backend.heartbeat_timeout_ms`.
-pub fn default_heartbeat_timeout_ms() -> u32 {
+fn default_heartbeat_timeout_ms() -> u32 {
     300
 }
 /// Default `backend.sdo_timeout_ms`.
-pub fn default_sdo_timeout_ms() -> u32 {
+fn default_sdo_timeout_ms() -> u32 {
     100
 }
 /// Default `backend.enable_timeout_ms`.
-pub fn default_enable_timeout_ms() -> u32 {
+fn default_enable_timeout_ms() -> u32 {
     2000
 }
 
