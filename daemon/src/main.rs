@@ -177,10 +177,9 @@ fn log_can(
 fn check_config(path: &Path) -> anyhow::Result<()> {
     let config = DaemonConfig::load(path)?;
     if config.backend.kind == tdcimd::config::BackendKind::Can {
-        let settings =
-            tdcimd::can_backend::CanSettings::from_config(&config).map_err(|(key, message)| {
-                anyhow::anyhow!("{}: key `{key}`: {message}", path.display())
-            })?;
+        let settings = config.can_settings().map_err(|(key, message)| {
+            anyhow::anyhow!("{}: key `{key}`: {message}", path.display())
+        })?;
         match settings.bus_load() {
             Ok(load) => println!(
                 "CAN bus load on {} ({} axes, velocity TPDO {}), budget {:.0} %:\n{load}",
@@ -551,7 +550,8 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     let autostart = initial.is_some() && !cli.no_autostart;
     let (setup_tx, setup_rx) = std::sync::mpsc::channel::<Result<Vec<String>, String>>();
     let rt_status = Arc::clone(&status);
-    let rt_config = config.clone();
+    let rt_section = config.rt.clone();
+    let plant_settings = config.plant_settings(settings.lockstep);
     let safety_limits = config.safety_limits();
     let mut recorder_settings = config.recorder.enabled.then(|| {
         RecorderSettings::new(
@@ -569,7 +569,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
             std::env::var("XDG_STATE_HOME").ok().as_deref(),
             std::env::var("HOME").ok().as_deref(),
         );
-        let line = recorder.choose_dir(state_dir).map_err(anyhow::Error::msg)?;
+        let line = recorder.choose_dir(state_dir).map_err(anyhow::Error::new)?;
         info!("{line}");
     }
     let telemetry_csv = match &cli.telemetry_csv {
@@ -651,7 +651,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         // The gateway ended during its setup: nothing moved yet.
         status.loop_ended.store(true, Ordering::Release);
         return match gateway_thread.join() {
-            Ok(Err(error)) => Err(error.context("gateway")),
+            Ok(Err(error)) => Err(anyhow::Error::new(error).context("gateway")),
             Ok(Ok(())) => anyhow::bail!("the gateway ended before it served"),
             Err(_) => anyhow::bail!("the gateway thread panicked"),
         };
@@ -662,13 +662,15 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     let rt_thread = std::thread::Builder::new()
         .name("tdcimd-rt".into())
         .spawn(move || -> Option<(LoopTotals, LoopHistograms)> {
-            let ports = match tdcimd::backend::open_plant(
-                &rt_config,
-                settings.lockstep,
-                "tdcimd-rt",
-                &rt_status.shutdown,
-                can_reporter,
-            ) {
+            let ports = match plant_settings.and_then(|plant_settings| {
+                tdcimd::backend::open_plant(
+                    &plant_settings,
+                    settings.lockstep,
+                    "tdcimd-rt",
+                    &rt_status.shutdown,
+                    can_reporter,
+                )
+            }) {
                 Ok(ports) => ports,
                 Err(tdcimd::backend::BackendError::Cancelled) => {
                     let _ = setup_tx.send(Err(String::new()));
@@ -699,7 +701,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
                     return None;
                 }
             };
-            let report = match tdcimd::realtime::setup_realtime(&rt_config.rt) {
+            let report = match tdcimd::realtime::setup_realtime(&rt_section) {
                 Ok(report) => report,
                 Err(message) => {
                     let _ = setup_tx.send(Err(format!("rt.require_rt = true: {message}")));
@@ -794,7 +796,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
         if let Some(handle) = gateway_thread.take_if(|handle| handle.is_finished()) {
             let cause = match handle.join() {
                 Ok(Ok(())) => "it returned".to_string(),
-                Ok(Err(error)) => format!("{error:#}"),
+                Ok(Err(error)) => format!("{:#}", anyhow::Error::new(error)),
                 Err(_) => "it panicked".to_string(),
             };
             if !status.loop_ended.load(Ordering::Acquire) {
@@ -831,7 +833,7 @@ fn run_daemon(cli: &Cli) -> anyhow::Result<()> {
     }
     match gateway_result {
         None | Some(Ok(Ok(()))) => {}
-        Some(Ok(Err(error))) => return Err(error.context("gateway")),
+        Some(Ok(Err(error))) => return Err(anyhow::Error::new(error).context("gateway")),
         Some(Err(_)) => anyhow::bail!("the gateway thread panicked"),
     }
     if let Some(message) = setup_failed {
