@@ -993,7 +993,7 @@ _tdcim__client() {
             return 0
             ;;
         tdcim__subcmd__client__subcmd__status)
-            opts="-h --wait --instance --json --timeout-ms --help"
+            opts="-h --wait --until-idle --instance --json --timeout-ms --help"
             if [[ ${cur} == -* || ${COMP_CWORD} -eq 2 ]] ; then
                 COMPREPLY=( $(compgen -W "${opts}" -- "${cur}") )
                 return 0

@@ -117,6 +117,7 @@ complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand reset" -s h -l
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand status" -l wait -d 'Wait up to this long for a daemon to answer and leave init (for scripts that start one: `tdcimd ... & tdcim-client status --wait 30s`)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand status" -l instance -d 'Daemon instance (service prefix; empty for the default instance; also from $TDCIM_INSTANCE)' -r
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand status" -l timeout-ms -d 'How long to wait for the daemon\'s answer to one request, ms' -r
+complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand status" -l until-idle -d 'With --wait: wait until the daemon is ready with no motion left to run (holding, nothing running, stopping or queued); a fault on the way is an error (exit 1)'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand status" -l json -d 'Print machine-readable JSON instead of text'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand status" -s h -l help -d 'Print help'
 complete -c tdcim-client -n "__fish_tdcim_client_using_subcommand set-params" -l mbar -d 'Constant inertia estimate per joint (kg m²)' -r
