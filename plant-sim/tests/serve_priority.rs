@@ -8,6 +8,7 @@
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, ChildStderr, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
 
 const PLANT_SIM: &str = env!("CARGO_BIN_EXE_tdcim-plant-sim");
 
@@ -15,10 +16,13 @@ const PLANT_SIM: &str = env!("CARGO_BIN_EXE_tdcim-plant-sim");
 fn serve(args: &[&str], wrapper: &[&str]) -> (Child, std::io::Lines<BufReader<ChildStderr>>) {
     let scenario =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-scara-circle.toml");
+    // One instance per call: the tests run in parallel in this one process, and two plants on
+    // one instance collide (the second cannot create the sensor publisher).
+    static CALLS: AtomicU32 = AtomicU32::new(0);
     let instance = format!(
-        "prio{}{}",
+        "prio{}n{}",
         std::process::id(),
-        args.join("").replace('-', "")
+        CALLS.fetch_add(1, Ordering::Relaxed)
     );
     let mut command = match wrapper.split_first() {
         Some((program, rest)) => {

@@ -12,6 +12,9 @@
 //! (`target/<profile>/deps/<test>`); the build is told to write there (`--target-dir`). Set
 //! `TDCIM_TESTS_NO_BUILD=1` to skip the build step.
 
+pub mod channel;
+pub use channel::TestChannel;
+
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};

@@ -21,7 +21,6 @@ use std::time::Duration;
 
 use iceoryx2::prelude::*;
 use nix::sys::signal::Signal;
-use tdcim_client::channel::Daemon;
 use tdcim_shm_types::*;
 use tdcim_tests::*;
 
@@ -65,7 +64,7 @@ struct Rig {
     plant: ChildGuard,
     daemon: ChildGuard,
     csv: PathBuf,
-    client: Client,
+    client: TestChannel,
 }
 
 fn spawn_plant(dir: &TempDir, instance: &str, inject: &[&str], name: &str) -> ChildGuard {
@@ -100,7 +99,7 @@ fn start(test: &str, inject: &[&str]) -> Rig {
         ],
         dir.path(),
     );
-    let client = Client::connect(&instance, &daemon);
+    let client = TestChannel::connect(&instance, &daemon);
     Rig {
         dir,
         instance,
@@ -111,91 +110,9 @@ fn start(test: &str, inject: &[&str]) -> Rig {
     }
 }
 
-/// The client's command channel ([`Daemon`]), connected once the daemon serves.
-struct Client(Daemon);
-
-impl Client {
-    fn connect(instance: &str, daemon: &ChildGuard) -> Client {
-        let mut connected = None;
-        let found = wait_until(Duration::from_secs(20), || {
-            connected = Daemon::connect(instance, Duration::from_secs(10)).ok();
-            connected.is_some()
-        });
-        assert!(found, "no control service:\n{}", daemon.stderr());
-        Client(connected.unwrap())
-    }
-
-    /// Sends one request and waits (bounded) for its response; resent if unanswered (a
-    /// request sent before the daemon's server port exists is never answered).
-    fn request(&mut self, kind: RequestKind) -> ClientResponse {
-        for _attempt in 0..10 {
-            let request = ClientRequest::new(kind, 0, 2);
-            if let Ok(response) = self.0.call_within(request, Duration::from_secs(1)) {
-                return response;
-            }
-        }
-        panic!("no response to {kind:?}");
-    }
-
-    fn status(&mut self) -> StatusReport {
-        self.request(RequestKind::Status).status
-    }
-
-    /// Sends `request` and waits (bounded, 10 s) for the response.
-    fn call(&mut self, request: ClientRequest) -> ClientResponse {
-        self.0
-            .call(request)
-            .unwrap_or_else(|error| panic!("no response to {:?}: {error:#}", request.validate()))
-    }
-
-    fn start_trajectory(&mut self, id: u32) -> ClientResponse {
-        let mut start = ClientRequest::new(RequestKind::Start, 0, 0);
-        start.trajectory_id = id;
-        self.call(start)
-    }
-
-    /// Uploads `points` as trajectory `id` and commits it (no flags); the commit's response
-    /// (a rejected begin or chunk fails the test).
-    fn upload(&mut self, id: u32, points: &[TrajPoint]) -> ClientResponse {
-        let (_, response) = self
-            .0
-            .upload_points(points, 2, id, 0)
-            .unwrap_or_else(|error| panic!("upload: {error:#}"));
-        response
-    }
-
-    /// Waits until the loop holds or runs (lockstep finishes the 4.5 s circle in a fraction of
-    /// a second, so either may be seen).
-    fn wait_armed(&mut self) {
-        let mut last = StatusReport::zeroed();
-        let armed = wait_until(Duration::from_secs(15), || {
-            last = self.status();
-            last.state == STATE_READY || last.state == STATE_RUNNING
-        });
-        assert!(armed, "not armed: state {}", state_name(last.state));
-    }
-
-    /// Waits until the daemon reports `state` (and `fault_code`, if given).
-    fn wait_state(&mut self, state: u32, fault_code: Option<u32>, what: &str) -> StatusReport {
-        let mut last = StatusReport::zeroed();
-        let reached = wait_until(Duration::from_secs(15), || {
-            last = self.status();
-            last.state == state && fault_code.is_none_or(|code| last.fault_code == code)
-        });
-        assert!(
-            reached,
-            "{what}: state {} fault {} instead of {} / {fault_code:?}",
-            state_name(last.state),
-            fault_name(last.fault_code),
-            state_name(state)
-        );
-        last
-    }
-}
-
 /// The recorder file named in the status (the gateway sees the fault a few records after the
 /// RT thread), once it is written (renamed from `.tmp`).
-fn recorder_file(client: &mut Client, status: &StatusReport, dir: &Path) -> PathBuf {
+fn recorder_file(client: &mut TestChannel, status: &StatusReport, dir: &Path) -> PathBuf {
     let mut path = PathBuf::from(status.recorder_path());
     wait_until(Duration::from_secs(10), || {
         if path.as_os_str().is_empty() {
@@ -330,7 +247,7 @@ fn reset_and_restart(rig: &mut Rig) {
     // `--trajectory` is refused until a move brings it back (the reference never jumps).
     let held = held_position(&rig.instance);
     let circle_start = trajectory_start();
-    let response = rig.client.start_trajectory(1);
+    let response = rig.client.start(1);
     let distance = (0..2)
         .map(|joint| (held[joint] - circle_start[joint]).abs())
         .fold(0.0, f64::max);
@@ -343,9 +260,9 @@ fn reset_and_restart(rig: &mut Rig) {
         let duration_s = (4.0 * distance).max(1.0);
         let response = rig
             .client
-            .upload(2, &p2p_points(held, circle_start, duration_s, 100.0));
+            .upload(2, &p2p_points(held, circle_start, duration_s, 100.0), 0);
         assert!(response.is_accepted(), "move back: {}", response.message());
-        let response = rig.client.start_trajectory(2);
+        let response = rig.client.start(2);
         assert!(response.is_accepted(), "move back: {}", response.message());
         let back = wait_until(Duration::from_secs(30), || {
             let status = rig.client.status();
@@ -361,7 +278,7 @@ fn reset_and_restart(rig: &mut Rig) {
         assert!(response.is_accepted(), "Start: {}", response.message());
     }
     let response = if distance > START_TOLERANCE_RAD {
-        rig.client.start_trajectory(1)
+        rig.client.start(1)
     } else {
         response
     };
@@ -938,7 +855,7 @@ fn a_full_disk_under_the_telemetry_csv_is_logged_and_the_command_path_stays() {
         &[],
         "daemon",
     );
-    let mut client = Client::connect(&instance, &daemon);
+    let mut client = TestChannel::connect(&instance, &daemon);
     client.wait_armed();
     // Lockstep writes a few thousand rows a second: 64 KiB fill within a second.
     let failure =
@@ -1015,9 +932,9 @@ fn a_gateway_panic_stops_the_motion_and_ends_the_daemon_loudly() {
         &[("TDCIMD_TEST_PANIC", "dump")],
         "daemon",
     );
-    let mut client = Client::connect(&instance, &daemon);
+    let mut client = TestChannel::connect(&instance, &daemon);
     client.wait_state(STATE_READY, None, "armed");
-    let response = client.start_trajectory(1);
+    let response = client.start(1);
     assert!(response.is_accepted(), "{}", response.message());
     // The gateway panics on this request: no answer comes.
     let request = ClientRequest::new(RequestKind::Dump, 999, 0);
@@ -1067,7 +984,7 @@ fn a_second_daemon_on_a_taken_instance_is_refused_with_the_holders_pid() {
         &[],
         "first",
     );
-    let mut client = Client::connect(&instance, &first);
+    let mut client = TestChannel::connect(&instance, &first);
     client.wait_armed();
     let mut counter = LineCounter::new(&csv);
     assert!(wait_until(Duration::from_secs(10), || counter.count() > 1));
@@ -1220,7 +1137,7 @@ fn a_dump_that_cannot_be_written_is_an_error_and_leaves_nothing() {
     std::fs::write(&config, text).unwrap();
     let _plant = spawn_plant(&dir, &instance, &[], "plant");
     let daemon = spawn_daemon(&dir, &instance, &config, &[], &[], "daemon");
-    let mut client = Client::connect(&instance, &daemon);
+    let mut client = TestChannel::connect(&instance, &daemon);
     client.wait_armed();
     // Let the window fill (lockstep: thousands of cycles a second).
     let at = client.status().cycle;

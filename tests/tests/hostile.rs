@@ -9,7 +9,6 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use tdcim_client::channel::Daemon;
 use tdcim_shm_types::*;
 use tdcim_tests::*;
 
@@ -40,35 +39,6 @@ fn config(dir: &TempDir) -> PathBuf {
     let path = dir.path().join("tdcimd.toml");
     std::fs::write(&path, text).unwrap();
     path
-}
-
-/// The client's own command channel, connected once the daemon serves.
-struct Client(Daemon);
-
-impl Client {
-    fn connect(instance: &str, daemon: &ChildGuard) -> Client {
-        let mut connected = None;
-        let found = wait_until(Duration::from_secs(20), || {
-            connected = Daemon::connect(instance, Duration::from_secs(1)).ok();
-            connected.is_some()
-        });
-        assert!(found, "no control service:\n{}", daemon.stderr());
-        Client(connected.unwrap())
-    }
-
-    /// Sends one request and waits (bounded) for its response; resent if unanswered.
-    fn request(&mut self, kind: RequestKind) -> ClientResponse {
-        for _attempt in 0..10 {
-            if let Ok(response) = self.0.call(ClientRequest::new(kind, 0, 2)) {
-                return response;
-            }
-        }
-        panic!("no response to {kind:?}");
-    }
-
-    fn status(&mut self) -> StatusReport {
-        self.request(RequestKind::Status).status
-    }
 }
 
 /// A sine whose frequency is finite (1e308 Hz) but whose phase `2 pi f t` is not: every
@@ -126,7 +96,7 @@ fn a_finite_trajectory_with_a_non_finite_reference_faults_and_never_runs() {
         ],
         dir.path(),
     );
-    let mut client = Client::connect(&instance, &daemon);
+    let mut client = TestChannel::connect(&instance, &daemon);
     let mut last = client.status();
     let settled = wait_until(Duration::from_secs(30), || {
         last = client.status();
@@ -310,7 +280,7 @@ fn set_params_beyond_the_inertia_range_is_refused_and_the_motion_runs_on() {
         ],
         dir.path(),
     );
-    let mut client = Client::connect(&instance, &daemon);
+    let mut client = TestChannel::connect(&instance, &daemon);
     let running = wait_until(Duration::from_secs(30), || {
         client.status().state == STATE_RUNNING
     });

@@ -6,13 +6,14 @@
 
 #![allow(clippy::unwrap_used)] // Tests may unwrap: a panic is the failure report.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use nix::sys::signal::Signal;
-use tdcim_client::channel::Daemon;
 use tdcim_control::trajectory::ReferenceSample;
 use tdcim_shm_types::*;
-use tdcim_tests::{ChildGuard, Csv, TempDir, bin_dir, instance, wait_until, workspace_root};
+use tdcim_tests::{
+    ChildGuard, Csv, TempDir, TestChannel, bin_dir, instance, wait_until, workspace_root,
+};
 use tdcimd::scenario::ScenarioTrajectory;
 
 const SCENARIO: &str = "scenarios/paper-scara-circle.toml";
@@ -23,63 +24,6 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL
         .lock()
         .unwrap_or_else(|poisoned| poisoned.into_inner())
-}
-
-/// The client's command channel ([`Daemon`]), connected once the daemon serves.
-struct Channel(Daemon);
-
-impl Channel {
-    fn connect(instance: &str) -> Channel {
-        let deadline = Instant::now() + Duration::from_secs(30);
-        loop {
-            match Daemon::connect(instance, Duration::from_secs(10)) {
-                Ok(mut daemon) => {
-                    // A request sent before the daemon's server port exists is never
-                    // answered: the first status is asked until one is.
-                    let status = ClientRequest::new(RequestKind::Status, 0, 0);
-                    let served = wait_until(Duration::from_secs(30), || {
-                        daemon.call_within(status, Duration::from_secs(1)).is_ok()
-                    });
-                    assert!(served, "tdcimd on `{instance}` never answered a status");
-                    return Channel(daemon);
-                }
-                Err(error) if Instant::now() > deadline => panic!("control service: {error:#}"),
-                Err(_) => std::thread::sleep(Duration::from_millis(50)),
-            }
-        }
-    }
-
-    /// Sends `request` and waits (bounded, 10 s) for the answer.
-    fn call(&mut self, request: ClientRequest) -> ClientResponse {
-        self.0
-            .call(request)
-            .unwrap_or_else(|error| panic!("no answer from tdcimd: {error:#}"))
-    }
-
-    fn status(&mut self) -> StatusReport {
-        self.call(ClientRequest::new(RequestKind::Status, 0, 0))
-            .status
-    }
-
-    fn wait_state(&mut self, state: u32, timeout: Duration) -> bool {
-        wait_until(timeout, || self.status().state == state)
-    }
-
-    /// Uploads `points` as trajectory `id` and commits with `flags`; the commit's response
-    /// (a rejected begin or chunk fails the test).
-    fn upload(&mut self, id: u32, points: &[TrajPoint], flags: u32) -> ClientResponse {
-        let (_, response) = self
-            .0
-            .upload_points(points, 2, id, flags)
-            .unwrap_or_else(|error| panic!("upload: {error:#}"));
-        response
-    }
-
-    fn start(&mut self, id: u32) -> ClientResponse {
-        let mut start = ClientRequest::new(RequestKind::Start, 0, 0);
-        start.trajectory_id = id;
-        self.call(start)
-    }
 }
 
 fn point(t_s: f64, q: [f64; 2], qd: [f64; 2]) -> TrajPoint {
@@ -128,7 +72,7 @@ fn p2p_points(from: [f64; 2], to: [f64; 2], duration_s: f64, rate_hz: f64) -> Ve
 struct Pair {
     plant: ChildGuard,
     daemon: ChildGuard,
-    channel: Channel,
+    channel: TestChannel,
     csv: std::path::PathBuf,
 }
 
@@ -208,9 +152,9 @@ fn start_pair_paused(
         .0
     };
     let daemon = ChildGuard::spawn("daemon", &bin.join("tdcimd"), &daemon_args, dir.path());
-    let mut channel = Channel::connect(&instance);
+    let mut channel = TestChannel::connect(&instance, &daemon);
     assert!(
-        channel.wait_state(STATE_READY, Duration::from_secs(30)),
+        channel.reaches_state(STATE_READY, Duration::from_secs(30)),
         "daemon not ready:\n{}",
         daemon.stderr()
     );
@@ -300,7 +244,7 @@ fn upload_start_completes_with_offline_errors_and_a_rejected_upload_changes_noth
     assert!(response.is_accepted(), "start: {}", response.message());
     assert!(
         pair.channel
-            .wait_state(STATE_RUNNING, Duration::from_secs(10))
+            .reaches_state(STATE_RUNNING, Duration::from_secs(10))
     );
     // While it runs: an invalid trajectory (a 10 rad/s step at point 3) with each flag; it is
     // refused for whichever check fails first against that flag's start state (the start
@@ -321,7 +265,7 @@ fn upload_start_completes_with_offline_errors_and_a_rejected_upload_changes_noth
     }
     assert!(
         pair.channel
-            .wait_state(STATE_READY, Duration::from_secs(60))
+            .reaches_state(STATE_READY, Duration::from_secs(60))
     );
     let (csv, stderr) = finish(pair);
     assert!(!stderr.contains("dropped"), "{stderr}");
@@ -366,7 +310,7 @@ fn splice_is_continuous_in_position_and_velocity() {
     assert!(pair.channel.start(1).is_accepted());
     assert!(
         pair.channel
-            .wait_state(STATE_RUNNING, Duration::from_secs(10))
+            .reaches_state(STATE_RUNNING, Duration::from_secs(10))
     );
     // Knots 0.5 s apart: the junction replaces the first one by the base's state there (up
     // to 4 mrad away), and the first segment absorbs that difference smoothly.
@@ -376,7 +320,7 @@ fn splice_is_continuous_in_position_and_velocity() {
     assert!(response.is_accepted(), "splice: {}", response.message());
     assert!(
         pair.channel
-            .wait_state(STATE_READY, Duration::from_secs(60))
+            .reaches_state(STATE_READY, Duration::from_secs(60))
     );
     // The telemetry shows the splice: the motion ends at the spliced trajectory's goal, not
     // the base's (the log's "spliced in" line may be lost under load: the RT thread drops an
@@ -429,7 +373,7 @@ fn a_splice_the_rt_thread_cannot_take_is_refused_and_changes_nothing() {
     pair.plant.signal(Signal::SIGCONT);
     assert!(
         pair.channel
-            .wait_state(STATE_RUNNING, Duration::from_secs(60)),
+            .reaches_state(STATE_RUNNING, Duration::from_secs(60)),
         "{}",
         pair.daemon.stderr()
     );
@@ -463,7 +407,7 @@ fn a_splice_the_rt_thread_cannot_take_is_refused_and_changes_nothing() {
     pair.plant.signal(Signal::SIGCONT);
     assert!(
         pair.channel
-            .wait_state(STATE_READY, Duration::from_secs(60)),
+            .reaches_state(STATE_READY, Duration::from_secs(60)),
         "{}",
         pair.daemon.stderr()
     );
@@ -641,9 +585,9 @@ fn start_of_the_cli_trajectory_away_from_its_start_is_refused() {
         ],
         dir.path(),
     );
-    let mut channel = Channel::connect(&instance);
+    let mut channel = TestChannel::connect(&instance, &daemon);
     assert!(
-        channel.wait_state(STATE_READY, Duration::from_secs(30)),
+        channel.reaches_state(STATE_READY, Duration::from_secs(30)),
         "daemon not ready:\n{}",
         daemon.stderr()
     );
