@@ -217,6 +217,8 @@ pub fn run(
         },
         dump_path: None,
         last_ticket: 0,
+        pending_queue: None,
+        pending_splice: None,
         backlog: Vec::new(),
     };
     for slot in ends.idle_slots.iter_mut() {
@@ -232,6 +234,7 @@ pub fn run(
         let from_ring = core::iter::from_fn(|| ends.telemetry.pop().ok());
         for record in backlog.drain(..).chain(from_ring) {
             server_state.last = record.frame;
+            server_state.track_handovers();
             if telemetry.send_copy(record.frame).is_err() {
                 status.gateway_drops.fetch_add(1, Ordering::Relaxed);
             }
@@ -518,6 +521,10 @@ struct ServerState {
     dump_path: Option<String>,
     /// The last [`crate::ring::HandoverAnswer`] ticket handed out.
     last_ticket: u32,
+    /// The queue the RT thread took and has not started: (trajectory, the one it follows).
+    pending_queue: Option<(u32, u32)>,
+    /// The splice the RT thread took and has not reached: (trajectory, the one it replaces).
+    pending_splice: Option<(u32, u32)>,
     /// Telemetry records taken off the ring while a request waited for the RT thread, to be
     /// forwarded next (in order).
     backlog: Vec<TelemetryRecord>,
@@ -603,6 +610,20 @@ impl ServerState {
             response.status.set_recorder_path(&path);
         }
         response
+    }
+
+    /// Forgets the pending queue and splice that the newest frame shows taken over, or whose
+    /// motion is over (stopped, ended, faulted: the RT thread gave them back).
+    fn track_handovers(&mut self) {
+        let running = self.last.state == STATE_RUNNING;
+        let now_id = self.last.trajectory_id;
+        self.pending_splice = self
+            .pending_splice
+            .filter(|&(id, base_id)| running && id != now_id && base_id == now_id);
+        let splice_id = self.pending_splice.map(|(id, _)| id);
+        self.pending_queue = self.pending_queue.filter(|&(id, base_id)| {
+            running && id != now_id && (base_id == now_id || Some(base_id) == splice_id)
+        });
     }
 
     /// Health indicators and the flight recorder take one telemetry record.
@@ -925,6 +946,9 @@ impl ServerState {
             HandoverOutcome::Refused(HandoverRefusal::BaseNotRunning) => {
                 refused(format!("trajectory {base_id} no longer runs"))
             }
+            HandoverOutcome::Refused(HandoverRefusal::SplicePending) => refused(format!(
+                "a splice onto trajectory {base_id} is pending and replaces its end"
+            )),
             HandoverOutcome::Refused(HandoverRefusal::StartMismatch) => refused(format!(
                 "trajectory {base_id} had ended and it does not begin where the loop holds"
             )),
@@ -1024,16 +1048,38 @@ impl ServerState {
                     };
                     self.hand_over(slot, handover, ends)?;
                     let outcome = self.await_handover(ticket, ends, status);
+                    let mut accepted = format!(
+                        "trajectory {id} spliced onto {base_id} at its t = {:.3} s",
+                        timing.at_t_s
+                    );
+                    if outcome == HandoverOutcome::Taken {
+                        if let Some((old_id, _)) = self.pending_splice.replace((id, base_id)) {
+                            accepted.push_str(&format!(
+                                "; it replaces the pending splice of trajectory {old_id}"
+                            ));
+                        }
+                        if let Some((queued_id, _)) = self.pending_queue.take() {
+                            accepted.push_str(&format!(
+                                "; trajectory {queued_id}, queued after the replaced motion, is \
+                                 dropped (queue it again: it then follows {id})"
+                            ));
+                        }
+                    }
                     self.handover_answer(
                         outcome,
                         &format!("trajectory {id} not spliced onto {base_id}"),
                         base_id,
-                        format!(
-                            "trajectory {id} spliced onto {base_id} at its t = {:.3} s",
-                            timing.at_t_s
-                        ),
+                        accepted,
                     )
                 } else {
+                    // A queue follows a pending splice (which replaces the running end).
+                    let (base_id, current) = match self.pending_splice {
+                        Some((splice_id, _)) if queue => match self.mirror(splice_id) {
+                            Some(spliced) => (splice_id, spliced.clone()),
+                            None => (base_id, current),
+                        },
+                        _ => (base_id, current),
+                    };
                     let end = current.end_state();
                     let slot = self.upload.commit(
                         client,
@@ -1045,15 +1091,20 @@ impl ServerState {
                         let ticket = self.arm_ticket(status);
                         self.hand_over(slot, Handover::Queue { base_id, ticket }, ends)?;
                         let outcome = self.await_handover(ticket, ends, status);
+                        let mut accepted = format!(
+                            "trajectory {id} queued: starts when {base_id} ends at its t = {:.3} s",
+                            current.end_t_s()
+                        );
+                        if outcome == HandoverOutcome::Taken
+                            && let Some((old_id, _)) = self.pending_queue.replace((id, base_id))
+                        {
+                            accepted.push_str(&format!("; it replaces queued trajectory {old_id}"));
+                        }
                         self.handover_answer(
                             outcome,
                             &format!("trajectory {id} not queued after {base_id}"),
                             base_id,
-                            format!(
-                                "trajectory {id} queued: starts when {base_id} ends at its t = \
-                                 {:.3} s",
-                                current.end_t_s()
-                            ),
+                            accepted,
                         )
                     } else {
                         self.upload.keep_committed(slot, &mut ends.idle_slots);

@@ -273,9 +273,16 @@ impl Motion {
         let running = state == State::Running && !self.streaming && !self.stream_starting;
         match slot.handover {
             Handover::Start => Ok(()),
-            Handover::Queue { base_id, .. } if running && self.active.trajectory_id == base_id => {
-                Ok(())
-            }
+            // A pending splice replaces the active trajectory's end: a queue entry follows the
+            // spliced trajectory then, never the one it replaces (that one would never end).
+            Handover::Queue { base_id, .. } if running => match self.splice.as_deref() {
+                Some(splice) if splice.trajectory_id == base_id => Ok(()),
+                Some(_) if self.active.trajectory_id == base_id => {
+                    Err(HandoverRefusal::SplicePending)
+                }
+                None if self.active.trajectory_id == base_id => Ok(()),
+                _ => Err(HandoverRefusal::BaseNotRunning),
+            },
             Handover::Queue { .. } if state == State::Ready && !self.stream_starting => {
                 let mut first = ReferenceSample::ZERO;
                 if let Reference::Spline(spline) = &slot.reference {
@@ -627,15 +634,24 @@ impl Motion {
             let new_t_s = slot.start_t_s() + (t_s - at_t_s);
             self.switch_active(slot, new_t_s, elapsed_s, out);
             t_s = new_t_s;
-            // A queue entry followed the replaced trajectory, not this one.
-            if let Some(queued) = self.queued.take() {
+            // A queue entry that followed the replaced trajectory goes (its client was told at
+            // the splice's answer); one that follows the spliced trajectory stays.
+            let spliced_id = self.active.trajectory_id;
+            if let Some(queued) = self.queued.take_if(|queued| {
+                !matches!(queued.handover, Handover::Queue { base_id, .. } if base_id == spliced_id)
+            }) {
                 Self::drop_slot(queued, out);
             }
             out.emit(MotionEvent::Spliced(self.active.trajectory_id, at_t_s));
         }
         let end_t_s = self.active_end_t_s();
+        let active_id = self.active.trajectory_id;
+        // Only a queue entry that follows the active trajectory starts at its end (one that
+        // follows a pending splice waits for it).
         if t_s >= end_t_s
-            && let Some(slot) = self.queued.take()
+            && let Some(slot) = self.queued.take_if(|queued| {
+                matches!(queued.handover, Handover::Queue { base_id, .. } if base_id == active_id)
+            })
         {
             let new_t_s = slot.start_t_s() + (t_s - end_t_s);
             self.switch_active(slot, new_t_s, elapsed_s, out);

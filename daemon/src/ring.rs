@@ -199,6 +199,9 @@ pub enum HandoverRefusal {
     },
     /// The base had ended, and the queued trajectory does not begin where the loop holds.
     StartMismatch,
+    /// A queue after the running trajectory while a splice onto it is pending: the splice
+    /// replaces its end, so the queue would never run (it must follow the spliced trajectory).
+    SplicePending,
 }
 
 /// What became of the hand-over the gateway waits on: one cell, written by whoever decides
@@ -233,6 +236,7 @@ const ANSWER_BASE_NOT_RUNNING: u64 = 3;
 const ANSWER_JUNCTION_PASSED: u64 = 4;
 const ANSWER_START_MISMATCH: u64 = 5;
 const ANSWER_WITHDRAWN: u64 = 6;
+const ANSWER_SPLICE_PENDING: u64 = 7;
 
 impl HandoverAnswer {
     /// No ticket.
@@ -265,6 +269,7 @@ impl HandoverAnswer {
                 ANSWER_JUNCTION_PASSED
             }
             Err(HandoverRefusal::StartMismatch) => ANSWER_START_MISMATCH,
+            Err(HandoverRefusal::SplicePending) => ANSWER_SPLICE_PENDING,
         };
         self.cell
             .compare_exchange(
@@ -304,6 +309,7 @@ impl HandoverAnswer {
                 clock_t_s: f64::from_bits(self.clock_t_s_bits.load(Ordering::Relaxed)),
             }),
             ANSWER_START_MISMATCH => HandoverOutcome::Refused(HandoverRefusal::StartMismatch),
+            ANSWER_SPLICE_PENDING => HandoverOutcome::Refused(HandoverRefusal::SplicePending),
             _ => HandoverOutcome::Withdrawn,
         }
     }

@@ -349,6 +349,82 @@ fn splice_is_continuous_in_position_and_velocity() {
 /// a 6 s base, and 1.7 s into it (frame 2000). There the RT thread has sent its command and
 /// waits for the next frame, so it cannot look at a hand-over: the splice must come back
 /// "busy" once the gateway gave up waiting, and the base must run on, unspliced.
+/// Queue and splice, each answered with what becomes of the others: a splice drops the queue
+/// entry that followed the motion it replaces and says so; a queue committed while a splice is
+/// pending follows the spliced trajectory (before, it followed the replaced one and was dropped
+/// at the junction after the client had been told "queued"). The base lasts 1200 s of
+/// simulated time and the spliced one 20 s, so the commits (milliseconds of wall time) always
+/// land while what they follow runs.
+#[test]
+fn a_queue_follows_a_pending_splice_and_a_splice_names_the_queue_it_drops() {
+    let _serial = serial();
+    let dir = TempDir::new("splicequeue");
+    let mut pair = start_pair(&dir, "splicequeue", true, "splice_lead_s = 1.0");
+    let circle = circle_points(100.0);
+    let q0 = [circle[0].q_rad[0], circle[0].q_rad[1]];
+    let base_goal = [q0[0] + 0.008, q0[1] - 0.008];
+    let base = p2p_points(q0, base_goal, 1200.0, 5.0);
+    assert!(pair.channel.upload(1, &base, 0).is_accepted());
+    assert!(pair.channel.start(1).is_accepted());
+    assert!(
+        pair.channel
+            .reaches_state(STATE_RUNNING, Duration::from_secs(10))
+    );
+    let after_base = p2p_points(base_goal, q0, 1.0, 10.0);
+    let response = pair.channel.upload(4, &after_base, UPLOAD_FLAG_QUEUE);
+    assert!(
+        response
+            .message()
+            .starts_with("trajectory 4 queued: starts when 1 ends at its t = 1200.000 s ("),
+        "{}",
+        response.message()
+    );
+    let spliced_goal = [q0[0] - 0.05, q0[1] + 0.05];
+    let spliced = p2p_points([q0[0] + 0.0001, q0[1] - 0.0001], spliced_goal, 20.0, 1.0);
+    let response = pair.channel.upload(2, &spliced, UPLOAD_FLAG_SPLICE);
+    assert!(response.is_accepted(), "splice: {}", response.message());
+    assert!(
+        response
+            .message()
+            .starts_with("trajectory 2 spliced onto 1 at its t = ")
+            && response.message().contains(
+                " s; trajectory 4, queued after the replaced motion, is dropped (queue it again: \
+                 it then follows 2) ("
+            ),
+        "{}",
+        response.message()
+    );
+    let goal = [q0[0] - 0.06, q0[1] + 0.06];
+    let after_splice = p2p_points(spliced_goal, goal, 1.0, 10.0);
+    let response = pair.channel.upload(3, &after_splice, UPLOAD_FLAG_QUEUE);
+    assert!(
+        response
+            .message()
+            .starts_with("trajectory 3 queued: starts when 2 ends at its t = 20.000 s ("),
+        "{}",
+        response.message()
+    );
+    assert!(
+        pair.channel
+            .reaches_state(STATE_READY, Duration::from_secs(60)),
+        "{}",
+        pair.daemon.stderr()
+    );
+    // The end at trajectory 3's goal shows that it ran after 2 (the log lines may be lost
+    // under load; a telemetry row in lockstep never is).
+    let (csv, _stderr) = finish(pair);
+    let running = running_rows(&csv);
+    for (joint_idx, joint) in ["shoulder", "elbow"].iter().enumerate() {
+        let q_des = csv.floats(&format!("q_des_rad_{joint}"));
+        let end = q_des[*running.last().unwrap()];
+        assert!(
+            (end - goal[joint_idx]).abs() < 1e-9,
+            "{joint} ends at {end}, not the queued trajectory's goal {}",
+            goal[joint_idx]
+        );
+    }
+}
+
 #[test]
 fn a_splice_the_rt_thread_cannot_take_is_refused_and_changes_nothing() {
     const READY_PAUSE_AT: u64 = 300;

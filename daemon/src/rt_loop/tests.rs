@@ -187,6 +187,9 @@ fn outcome_text(outcome: ring::HandoverOutcome) -> String {
         HandoverOutcome::Refused(HandoverRefusal::JunctionPassed { clock_t_s }) => {
             format!("refused, junction passed (clock t={clock_t_s:.4})")
         }
+        HandoverOutcome::Refused(HandoverRefusal::SplicePending) => {
+            "refused, a splice is pending".into()
+        }
         HandoverOutcome::Refused(HandoverRefusal::BaseNotRunning) => {
             "refused, base not running".into()
         }
@@ -716,6 +719,74 @@ fn the_loop_follows_its_script() {
                     51: spliced onto 8 at 0.0500 s
                 71 running fault=0 [] id=8 t=0.0200 q_des=0.0023 qd_des=0.2304 torque=on
                     71: hand-over of 9 dropped
+            "#,
+        ),
+        (
+            "while a splice is pending a queue follows the spliced trajectory, not the replaced one",
+            Setup {
+                initial: None,
+                ..LONG
+            },
+            &[
+                Slot(7, Handover::Start, 0.0, 1.0, 1.0),
+                Req(Request::Start),
+                Run(10),
+                Slot(
+                    8,
+                    Handover::Splice {
+                        base_id: 7,
+                        at_t_s: 0.05,
+                        ticket: 1,
+                    },
+                    0.0,
+                    0.2,
+                    0.2,
+                ),
+                Run(1),
+                Slot(
+                    9,
+                    Handover::Queue {
+                        base_id: 7,
+                        ticket: 2,
+                    },
+                    1.0,
+                    0.5,
+                    0.2,
+                ),
+                Run(1),
+                Slot(
+                    10,
+                    Handover::Queue {
+                        base_id: 8,
+                        ticket: 3,
+                    },
+                    0.2,
+                    0.1,
+                    0.2,
+                ),
+                Run(1),
+                Run(50),
+                Run(200),
+                Run(300),
+            ],
+            r#"
+                10 running fault=0 [] id=7 t=0.0090 q_des=0.0002 qd_des=0.0535 torque=on
+                    1: loaded 7
+                    1: Init -> Ready (first valid sensor frame)
+                    1: Ready -> Running (Start requested)
+                11 running fault=0 [] id=7 t=0.0100 q_des=0.0003 qd_des=0.0594 torque=on
+                    answer 1: taken
+                12 running fault=0 [] id=7 t=0.0110 q_des=0.0004 qd_des=0.0653 torque=on
+                    12: hand-over of 9 dropped
+                    answer 2: refused, a splice is pending
+                13 running fault=0 [] id=7 t=0.0120 q_des=0.0004 qd_des=0.0711 torque=on
+                    answer 3: taken
+                63 running fault=0 [] id=8 t=0.0120 q_des=0.0021 qd_des=0.3384 torque=on
+                    51: spliced onto 8 at 0.0500 s
+                263 running fault=0 [] id=10 t=0.0120 q_des=0.1990 qd_des=-0.1692 torque=on
+                    251: queue started 10
+                563 ready fault=0 [] id=10 t=0.2000 q_des=0.1000 qd_des=-0.0000 torque=on
+                    452: Running -> Ready (trajectory done)
             "#,
         ),
         (
