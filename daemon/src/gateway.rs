@@ -1034,6 +1034,21 @@ impl ServerState {
                         at_t_s: now_t_s + self.splice_lead_s.max(self.period_s),
                         cycle_s: self.period_s,
                     };
+                    // A junction at or past the end never comes: the base ends first, and the
+                    // splice would be given back unplayed after the client was told "spliced".
+                    if timing.at_t_s >= current.end_t_s() {
+                        self.upload.discard(client, request.trajectory_id);
+                        return Err((
+                            REJECT_INVALID_STATE,
+                            format!(
+                                "trajectory {id} not spliced onto {base_id}: the junction at its \
+                                 t = {:.3} s (now {now_t_s:.3} s + trajectory.splice_lead_s) is \
+                                 not before its end at t = {:.3} s; queue it instead",
+                                timing.at_t_s,
+                                current.end_t_s()
+                            ),
+                        ));
+                    }
                     let slot = self.upload.commit(
                         client,
                         request,

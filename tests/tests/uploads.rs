@@ -505,6 +505,73 @@ fn a_splice_the_rt_thread_cannot_take_is_refused_and_changes_nothing() {
     }
 }
 
+/// A splice whose junction (now + `splice_lead_s`) is not before the running trajectory's end
+/// is refused with both times: the base would end first and the splice never play. The plant
+/// pauses itself while the 2 s base runs (cycle 1500), so "now" is the paused cycle's.
+#[test]
+fn a_splice_past_the_end_of_the_running_trajectory_is_refused() {
+    let _serial = serial();
+    let dir = TempDir::new("splicelate");
+    let mut pair = start_pair_paused(
+        &dir,
+        "splicelate",
+        true,
+        "splice_lead_s = 1.0",
+        &[300, 1500],
+    );
+    let paused = wait_until(Duration::from_secs(60), || pair.plant.is_stopped());
+    assert!(paused, "the plant never paused:\n{}", pair.plant.stderr());
+    let circle = circle_points(100.0);
+    let q0 = [circle[0].q_rad[0], circle[0].q_rad[1]];
+    let goal = [q0[0] + 0.008, q0[1] - 0.008];
+    let base = p2p_points(q0, goal, 2.0, 50.0);
+    assert!(pair.channel.upload(1, &base, 0).is_accepted());
+    assert!(pair.channel.start(1).is_accepted());
+    pair.plant.signal(Signal::SIGCONT);
+    let paused = wait_until(Duration::from_secs(60), || pair.plant.is_stopped());
+    assert!(
+        paused,
+        "the plant never paused again:\n{}",
+        pair.plant.stderr()
+    );
+    assert_eq!(pair.channel.status().state, STATE_RUNNING);
+    let next = p2p_points(goal, q0, 2.0, 2.0);
+    let response = pair.channel.upload(2, &next, UPLOAD_FLAG_SPLICE);
+    assert_eq!(
+        response.reject_code,
+        REJECT_INVALID_STATE,
+        "{}",
+        response.message()
+    );
+    let message = response.message();
+    assert!(
+        message.starts_with("trajectory 2 not spliced onto 1: the junction at its t = ")
+            && message.ends_with(
+                " s + trajectory.splice_lead_s) is not before its end at t = 2.000 s; queue it \
+                 instead"
+            ),
+        "{message}"
+    );
+    pair.plant.signal(Signal::SIGCONT);
+    assert!(
+        pair.channel
+            .reaches_state(STATE_READY, Duration::from_secs(60)),
+        "{}",
+        pair.daemon.stderr()
+    );
+    let (csv, _stderr) = finish(pair);
+    let running = running_rows(&csv);
+    for (joint_idx, joint) in ["shoulder", "elbow"].iter().enumerate() {
+        let q_des = csv.floats(&format!("q_des_rad_{joint}"));
+        let end = q_des[*running.last().unwrap()];
+        assert!(
+            (end - goal[joint_idx]).abs() < 1e-9,
+            "{joint} ends at {end}, not the base's goal {}",
+            goal[joint_idx]
+        );
+    }
+}
+
 /// A stream that stops coming decelerates smoothly to hold. Lockstep, so every cycle is the
 /// simulated clock's: the plant pauses itself in Ready (frame `STREAM_PAUSE_AT`), the test
 /// sends 0.6 s of setpoints in one request (the RT thread buffers up to 64) and resumes the
