@@ -377,6 +377,14 @@ struct PlotArgs {
 }
 
 fn main() {
+    // A panic in any thread ends the process (the builds unwind by default): a recorder or
+    // Foxglove thread that died must not leave the command waiting, or a file half-written
+    // as if complete.
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        default_hook(info);
+        std::process::abort();
+    }));
     let cli = Cli::parse();
     if let Command::Completions { .. } | Command::Man = &cli.command {
         std::process::exit(print_shell_file(&cli.command));

@@ -1043,7 +1043,8 @@ impl ServerState {
                             format!(
                                 "trajectory {id} not spliced onto {base_id}: the junction at its \
                                  t = {:.3} s (now {now_t_s:.3} s + trajectory.splice_lead_s) is \
-                                 not before its end at t = {:.3} s; queue it instead",
+                                 not before its end at t = {:.3} s; nothing changed, upload it \
+                                 again (with --queue if it begins where {base_id} ends)",
                                 timing.at_t_s,
                                 current.end_t_s()
                             ),
@@ -1069,14 +1070,11 @@ impl ServerState {
                     );
                     if outcome == HandoverOutcome::Taken {
                         if let Some((old_id, _)) = self.pending_splice.replace((id, base_id)) {
-                            accepted.push_str(&format!(
-                                "; it replaces the pending splice of trajectory {old_id}"
-                            ));
+                            accepted.push_str(&format!("; replaces pending splice {old_id}"));
                         }
                         if let Some((queued_id, _)) = self.pending_queue.take() {
                             accepted.push_str(&format!(
-                                "; trajectory {queued_id}, queued after the replaced motion, is \
-                                 dropped (queue it again: it then follows {id})"
+                                "; queued {queued_id} dropped (it followed the replaced end)"
                             ));
                         }
                     }
@@ -1087,9 +1085,10 @@ impl ServerState {
                         accepted,
                     )
                 } else {
-                    // A queue follows a pending splice (which replaces the running end).
+                    // A queue or plain commit follows a pending splice (which replaces the
+                    // running trajectory's end).
                     let (base_id, current) = match self.pending_splice {
-                        Some((splice_id, _)) if queue => match self.mirror(splice_id) {
+                        Some((splice_id, _)) => match self.mirror(splice_id) {
                             Some(spliced) => (splice_id, spliced.clone()),
                             None => (base_id, current),
                         },
@@ -1113,7 +1112,7 @@ impl ServerState {
                         if outcome == HandoverOutcome::Taken
                             && let Some((old_id, _)) = self.pending_queue.replace((id, base_id))
                         {
-                            accepted.push_str(&format!("; it replaces queued trajectory {old_id}"));
+                            accepted.push_str(&format!("; replaces queued {old_id}"));
                         }
                         self.handover_answer(
                             outcome,

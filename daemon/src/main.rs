@@ -284,8 +284,8 @@ static PANIC_STOP: OnceLock<(Arc<SharedStatus>, Duration)> = OnceLock::new();
 /// and the process must not run on without it: so the hook first logs the thread and the
 /// cause, asks the RT loop for its controlled stop and waits (bounded) until it has turned the
 /// torque off. Then it aborts the process (non-zero), whatever the build's panic strategy: no
-/// panic unwinds once the daemon's threads run. A panic in the RT thread cannot wait for itself: logged, then the
-/// abort (the drives' watchdog takes the torque off).
+/// panic unwinds once the daemon's threads run. A panic in the RT thread cannot wait for
+/// itself: logged, then the abort (the drives' watchdog takes the torque off).
 fn install_panic_hook() {
     let default_hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {

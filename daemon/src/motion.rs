@@ -230,9 +230,15 @@ impl Motion {
             || !matches!(self.active.reference, Reference::Empty)
     }
 
-    /// The running trajectory reached its end.
-    pub const fn trajectory_done(&self) -> bool {
+    /// The running trajectory reached its end and nothing follows it: false while a queue
+    /// entry that follows it waits (one taken in the very cycle the end was reached starts
+    /// at the next sample; before, the loop went Ready and the answered queue stayed unplayed).
+    pub fn trajectory_done(&self) -> bool {
+        let active_id = self.active.trajectory_id;
         self.trajectory_done
+            && !self.queued.as_deref().is_some_and(|queued| {
+                matches!(queued.handover, Handover::Queue { base_id, .. } if base_id == active_id)
+            })
     }
 
     /// A streamed setpoint at `now_s`; returns Start when it opens a stream in Ready.
@@ -403,7 +409,11 @@ impl Motion {
             (State::Ready, Reason::FirstSensorFrame | Reason::Requested(Request::ResetFault)) => {
                 self.hold_measured(q_rad)
             }
-            (State::Ready, Reason::TrajectoryDone) => self.hold = self.reference,
+            (State::Ready, Reason::TrajectoryDone) => {
+                self.hold = self.reference;
+                // Nothing outlives the motion (a queue or splice that no longer applies).
+                self.end_motion(out);
+            }
             (State::Ready, Reason::StopDone) => {
                 self.hold = self.reference;
                 self.hold.qd_rad_s = [0.0; MAX_JOINTS];

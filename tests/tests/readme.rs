@@ -156,9 +156,13 @@ fn every_sh_block_of_the_readme_runs_in_order_as_written() {
     // What the blocks left running: nothing when they succeed, for they stop what they start.
     let left_running = killpg(group, None).is_ok();
     let _ = killpg(group, Signal::SIGTERM);
-    if status.is_none() {
-        std::thread::sleep(Duration::from_secs(1));
+    // A failed block leaves its background pair: SIGTERM (a controlled stop), then SIGKILL
+    // for whatever is still there after 10 s, so no test run leaves a plant or daemon behind.
+    let emptied = wait_until(Duration::from_secs(10), || killpg(group, None).is_err());
+    if !emptied {
         let _ = killpg(group, Signal::SIGKILL);
+    }
+    if status.is_none() {
         status = Some(child.wait().unwrap());
     }
     let log = std::fs::read_to_string(&log_path).unwrap_or_default();

@@ -344,17 +344,13 @@ fn splice_is_continuous_in_position_and_velocity() {
     }
 }
 
-/// A splice is answered with what the RT thread did, never "accepted" and then dropped. The
-/// lockstep plant pauses itself twice: in Ready (frame 300), while the test uploads and starts
-/// a 6 s base, and 1.7 s into it (frame 2000). There the RT thread has sent its command and
-/// waits for the next frame, so it cannot look at a hand-over: the splice must come back
-/// "busy" once the gateway gave up waiting, and the base must run on, unspliced.
 /// Queue and splice, each answered with what becomes of the others: a splice drops the queue
 /// entry that followed the motion it replaces and says so; a queue committed while a splice is
 /// pending follows the spliced trajectory (before, it followed the replaced one and was dropped
-/// at the junction after the client had been told "queued"). The base lasts 1200 s of
-/// simulated time and the spliced one 20 s, so the commits (milliseconds of wall time) always
-/// land while what they follow runs.
+/// at the junction after the client had been told "queued"). The commits come while the motion
+/// is held: the trajectory clock stands, so the junction cannot pass before the queue is
+/// committed (the RT thread takes hand-overs while held). The base lasts 1200 s of simulated
+/// time, far more than the hold request's round trip.
 #[test]
 fn a_queue_follows_a_pending_splice_and_a_splice_names_the_queue_it_drops() {
     let _serial = serial();
@@ -370,6 +366,8 @@ fn a_queue_follows_a_pending_splice_and_a_splice_names_the_queue_it_drops() {
         pair.channel
             .reaches_state(STATE_RUNNING, Duration::from_secs(10))
     );
+    let hold = pair.channel.request(RequestKind::Hold);
+    assert!(hold.is_accepted(), "hold: {}", hold.message());
     let after_base = p2p_points(base_goal, q0, 1.0, 10.0);
     let response = pair.channel.upload(4, &after_base, UPLOAD_FLAG_QUEUE);
     assert!(
@@ -387,10 +385,9 @@ fn a_queue_follows_a_pending_splice_and_a_splice_names_the_queue_it_drops() {
         response
             .message()
             .starts_with("trajectory 2 spliced onto 1 at its t = ")
-            && response.message().contains(
-                " s; trajectory 4, queued after the replaced motion, is dropped (queue it again: \
-                 it then follows 2) ("
-            ),
+            && response
+                .message()
+                .contains(" s; queued 4 dropped (it followed the replaced end) ("),
         "{}",
         response.message()
     );
@@ -404,6 +401,10 @@ fn a_queue_follows_a_pending_splice_and_a_splice_names_the_queue_it_drops() {
         "{}",
         response.message()
     );
+    // Still held on the base: the queue was committed while the splice was pending.
+    assert_eq!(pair.channel.status().trajectory_id, 1);
+    let resume = pair.channel.request(RequestKind::Resume);
+    assert!(resume.is_accepted(), "resume: {}", resume.message());
     assert!(
         pair.channel
             .reaches_state(STATE_READY, Duration::from_secs(60)),
@@ -425,6 +426,11 @@ fn a_queue_follows_a_pending_splice_and_a_splice_names_the_queue_it_drops() {
     }
 }
 
+/// A splice is answered with what the RT thread did, never "accepted" and then dropped. The
+/// lockstep plant pauses itself twice: in Ready (frame 300), while the test uploads and starts
+/// a 6 s base, and 1.7 s into it (frame 2000). There the RT thread has sent its command and
+/// waits for the next frame, so it cannot look at a hand-over: the splice must come back
+/// "busy" once the gateway gave up waiting, and the base must run on, unspliced.
 #[test]
 fn a_splice_the_rt_thread_cannot_take_is_refused_and_changes_nothing() {
     const READY_PAUSE_AT: u64 = 300;
@@ -547,8 +553,8 @@ fn a_splice_past_the_end_of_the_running_trajectory_is_refused() {
     assert!(
         message.starts_with("trajectory 2 not spliced onto 1: the junction at its t = ")
             && message.ends_with(
-                " s + trajectory.splice_lead_s) is not before its end at t = 2.000 s; queue it \
-                 instead"
+                " s + trajectory.splice_lead_s) is not before its end at t = 2.000 s; nothing \
+                 changed, upload it again (with --queue if it begins where 1 ends)"
             ),
         "{message}"
     );

@@ -722,6 +722,41 @@ fn the_loop_follows_its_script() {
             "#,
         ),
         (
+            "a queue taken in the cycle its base reached the end still plays",
+            Setup {
+                initial: None,
+                ..LONG
+            },
+            &[
+                Slot(7, Handover::Start, 0.0, 1.0, 0.05),
+                Req(Request::Start),
+                Run(51),
+                Slot(
+                    8,
+                    Handover::Queue {
+                        base_id: 7,
+                        ticket: 1,
+                    },
+                    1.0,
+                    0.5,
+                    0.05,
+                ),
+                Run(1),
+                Run(100),
+            ],
+            r#"
+                51 running fault=0 [] id=7 t=0.0500 q_des=1.0000 qd_des=0.0000 torque=on
+                    1: loaded 7
+                    1: Init -> Ready (first valid sensor frame)
+                    1: Ready -> Running (Start requested)
+                52 running fault=0 [] id=8 t=0.0010 q_des=0.9994 qd_des=-1.1760 torque=on
+                    52: queue started 8
+                    answer 1: taken
+                152 ready fault=0 [] id=8 t=0.0500 q_des=0.5000 qd_des=-0.0000 torque=on
+                    102: Running -> Ready (trajectory done)
+            "#,
+        ),
+        (
             "while a splice is pending a queue follows the spliced trajectory, not the replaced one",
             Setup {
                 initial: None,
