@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 const PLANT_SIM: &str = env!("CARGO_BIN_EXE_tdcim-plant-sim");
 
 /// `serve` on the paper circle with `args`, its stderr as lines.
-fn serve(args: &[&str], wrapper: &[&str]) -> (Child, std::io::Lines<BufReader<ChildStderr>>) {
+fn serve(args: &[&str], wrapper: &[&str]) -> (Serving, std::io::Lines<BufReader<ChildStderr>>) {
     let scenario =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-scara-circle.toml");
     // One instance per call: the tests run in parallel in this one process, and two plants on
@@ -48,7 +48,25 @@ fn serve(args: &[&str], wrapper: &[&str]) -> (Child, std::io::Lines<BufReader<Ch
         .spawn()
         .unwrap();
     let lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    (child, lines)
+    (Serving(child), lines)
+}
+
+/// A running `serve`, killed when dropped: a failed assertion leaves no plant behind.
+struct Serving(Child);
+
+impl Serving {
+    fn id(&self) -> u32 {
+        self.0.id()
+    }
+}
+
+impl Drop for Serving {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
 }
 
 /// The plant binary and `scenario`, copied into a fresh 0755 directory under the system's
@@ -95,7 +113,8 @@ fn until_started(lines: &mut impl Iterator<Item = std::io::Result<String>>) -> V
     panic!("serve ended before its start line: {seen:?}");
 }
 
-fn stop(mut child: Child) {
+fn stop(mut serving: Serving) {
+    let child = &mut serving.0;
     let _ = nix::sys::signal::kill(
         nix::unistd::Pid::from_raw(child.id() as i32),
         nix::sys::signal::Signal::SIGTERM,
