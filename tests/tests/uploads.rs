@@ -197,6 +197,21 @@ fn running_rows(csv: &Csv) -> Vec<usize> {
     rows_in(csv, &[STATE_RUNNING])
 }
 
+/// The motion's last running row holds `goal` (to 1e-9 rad): `what` is the trajectory whose
+/// goal it is, for the failure message.
+fn assert_ends_at(csv: &Csv, goal: [f64; 2], what: &str) {
+    let running = running_rows(csv);
+    let last = *running.last().expect("no running row");
+    for (joint_idx, joint) in ["shoulder", "elbow"].iter().enumerate() {
+        let end = csv.floats(&format!("q_des_rad_{joint}"))[last];
+        assert!(
+            (end - goal[joint_idx]).abs() < 1e-9,
+            "{joint} ends at {end}, not {what} {}",
+            goal[joint_idx]
+        );
+    }
+}
+
 fn max_abs(values: impl Iterator<Item = f64>) -> f64 {
     values.fold(0.0, |max, value| max.max(value.abs()))
 }
@@ -414,16 +429,7 @@ fn a_queue_follows_a_pending_splice_and_a_splice_names_the_queue_it_drops() {
     // The end at trajectory 3's goal shows that it ran after 2 (the log lines may be lost
     // under load; a telemetry row in lockstep never is).
     let (csv, _stderr) = finish(pair);
-    let running = running_rows(&csv);
-    for (joint_idx, joint) in ["shoulder", "elbow"].iter().enumerate() {
-        let q_des = csv.floats(&format!("q_des_rad_{joint}"));
-        let end = q_des[*running.last().unwrap()];
-        assert!(
-            (end - goal[joint_idx]).abs() < 1e-9,
-            "{joint} ends at {end}, not the queued trajectory's goal {}",
-            goal[joint_idx]
-        );
-    }
+    assert_ends_at(&csv, goal, "the queued trajectory's goal");
 }
 
 /// A splice is answered with what the RT thread did, never "accepted" and then dropped. The
@@ -499,16 +505,7 @@ fn a_splice_the_rt_thread_cannot_take_is_refused_and_changes_nothing() {
         "a withdrawn splice ran:\n{stderr}"
     );
     assert!(!stderr.contains("dropped"), "{stderr}");
-    let running = running_rows(&csv);
-    for (joint_idx, joint) in ["shoulder", "elbow"].iter().enumerate() {
-        let q_des = csv.floats(&format!("q_des_rad_{joint}"));
-        let end = q_des[*running.last().unwrap()];
-        assert!(
-            (end - goal[joint_idx]).abs() < 1e-9,
-            "{joint} ends at {end}, not the base's goal {}",
-            goal[joint_idx]
-        );
-    }
+    assert_ends_at(&csv, goal, "the base's goal");
 }
 
 /// A splice whose junction (now + `splice_lead_s`) is not before the running trajectory's end
@@ -566,16 +563,7 @@ fn a_splice_past_the_end_of_the_running_trajectory_is_refused() {
         pair.daemon.stderr()
     );
     let (csv, _stderr) = finish(pair);
-    let running = running_rows(&csv);
-    for (joint_idx, joint) in ["shoulder", "elbow"].iter().enumerate() {
-        let q_des = csv.floats(&format!("q_des_rad_{joint}"));
-        let end = q_des[*running.last().unwrap()];
-        assert!(
-            (end - goal[joint_idx]).abs() < 1e-9,
-            "{joint} ends at {end}, not the base's goal {}",
-            goal[joint_idx]
-        );
-    }
+    assert_ends_at(&csv, goal, "the base's goal");
 }
 
 /// A stream that stops coming decelerates smoothly to hold. Lockstep, so every cycle is the
