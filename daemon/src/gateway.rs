@@ -626,6 +626,19 @@ impl ServerState {
         });
     }
 
+    /// What a stop or E-stop discards, for its answer: the accepted queue and splice that have
+    /// not taken over (the motion they follow ends; the RT thread gives them back).
+    fn discarded_handovers(&mut self) -> String {
+        let mut text = String::new();
+        if let Some((id, _)) = self.pending_splice.take() {
+            text.push_str(&format!("; pending splice {id} discarded"));
+        }
+        if let Some((id, _)) = self.pending_queue.take() {
+            text.push_str(&format!("; queued {id} discarded"));
+        }
+        text
+    }
+
     /// Health indicators and the flight recorder take one telemetry record.
     fn observe(&mut self, record: &TelemetryRecord) {
         for warning in self.health.update(&record.frame).iter().flatten() {
@@ -741,7 +754,10 @@ impl ServerState {
             RequestKind::Stop => {
                 need_state(Request::Stop, "stop")?;
                 self.push(ends, RtCommand::Request(Request::Stop))?;
-                Ok("decelerating to hold".into())
+                Ok(format!(
+                    "decelerating to hold{}",
+                    self.discarded_handovers()
+                ))
             }
             RequestKind::Hold => {
                 need_state(Request::Hold, "hold")?;
@@ -755,7 +771,10 @@ impl ServerState {
             }
             RequestKind::EStop => {
                 self.push(ends, RtCommand::Request(Request::EStop))?;
-                Ok("torque off, fault estop".into())
+                Ok(format!(
+                    "torque off, fault estop{}",
+                    self.discarded_handovers()
+                ))
             }
             RequestKind::ResetFault => {
                 need_state(Request::ResetFault, "reset-fault")?;

@@ -508,6 +508,56 @@ fn a_splice_the_rt_thread_cannot_take_is_refused_and_changes_nothing() {
     assert_ends_at(&csv, goal, "the base's goal");
 }
 
+/// A stop's answer names the accepted queue and splice it discards (the motion they follow
+/// ends there). Held, so neither takes over before the stop.
+#[test]
+fn a_stop_names_the_queue_and_splice_it_discards() {
+    let _serial = serial();
+    let dir = TempDir::new("stopdiscards");
+    let mut pair = start_pair(&dir, "stopdiscards", true, "splice_lead_s = 1.0");
+    let circle = circle_points(100.0);
+    let q0 = [circle[0].q_rad[0], circle[0].q_rad[1]];
+    let base = p2p_points(q0, [q0[0] + 0.008, q0[1] - 0.008], 1200.0, 5.0);
+    assert!(pair.channel.upload(1, &base, 0).is_accepted());
+    assert!(pair.channel.start(1).is_accepted());
+    assert!(
+        pair.channel
+            .reaches_state(STATE_RUNNING, Duration::from_secs(10))
+    );
+    let hold = pair.channel.request(RequestKind::Hold);
+    assert!(hold.is_accepted(), "hold: {}", hold.message());
+    let spliced_goal = [q0[0] - 0.05, q0[1] + 0.05];
+    let spliced = p2p_points([q0[0] + 0.0001, q0[1] - 0.0001], spliced_goal, 20.0, 1.0);
+    let response = pair.channel.upload(2, &spliced, UPLOAD_FLAG_SPLICE);
+    assert!(response.is_accepted(), "splice: {}", response.message());
+    let after_splice = p2p_points(spliced_goal, q0, 1.0, 10.0);
+    let response = pair.channel.upload(3, &after_splice, UPLOAD_FLAG_QUEUE);
+    assert!(response.is_accepted(), "queue: {}", response.message());
+    let stop = pair.channel.request(RequestKind::Stop);
+    assert_eq!(
+        stop.message(),
+        "decelerating to hold; pending splice 2 discarded; queued 3 discarded"
+    );
+    assert!(
+        pair.channel
+            .reaches_state(STATE_READY, Duration::from_secs(60)),
+        "{}",
+        pair.daemon.stderr()
+    );
+    // Neither discarded trajectory ran: the stop ends by the base's start, not 50 mrad away
+    // at the spliced goal.
+    let (csv, _stderr) = finish(pair);
+    let last = csv.floats("q_des_rad_shoulder").len() - 1;
+    for (joint_idx, joint) in ["shoulder", "elbow"].iter().enumerate() {
+        let end = csv.floats(&format!("q_des_rad_{joint}"))[last];
+        assert!(
+            (end - q0[joint_idx]).abs() < 0.01,
+            "{joint} ends at {end}, away from the base ({}): a discarded trajectory ran",
+            q0[joint_idx]
+        );
+    }
+}
+
 /// A splice whose junction (now + `splice_lead_s`) is not before the running trajectory's end
 /// is refused with both times: the base would end first and the splice never play. The plant
 /// pauses itself while the 2 s base runs (cycle 1500), so "now" is the paused cycle's.
