@@ -178,7 +178,12 @@ fn a_user_without_real_time_rights_gets_one_warning_and_normal_priority() {
             "--clear-groups",
         ],
     );
-    let seen = until_started(&mut lines);
+    // The plant's own lines: iceoryx2 may log too (as nobody it cannot remove the stale
+    // resources a killed root process left in the domain).
+    let seen: Vec<String> = until_started(&mut lines)
+        .into_iter()
+        .filter(|line| line.starts_with("tdcim-plant-sim"))
+        .collect();
     assert_eq!(
         seen[0],
         "tdcim-plant-sim serve: warning: SCHED_FIFO 79 not permitted (Operation not permitted \

@@ -314,25 +314,31 @@ fn upload_start_completes_with_offline_errors_and_a_rejected_upload_changes_noth
 fn splice_is_continuous_in_position_and_velocity() {
     let _serial = serial();
     let dir = TempDir::new("splice");
-    // Lockstep runs far faster than real time: a 1 s lead covers the commit's wall time.
     let mut pair = start_pair(&dir, "splice", true, "splice_lead_s = 1.0");
     let circle = circle_points(100.0);
     let q0 = [circle[0].q_rad[0], circle[0].q_rad[1]];
-    // Base: a slow 8 mrad move over 6 s; wherever the junction falls, the new trajectory's
-    // first point (4 mrad along) is within the 10 mrad start tolerance of it.
-    let base = p2p_points(q0, [q0[0] + 0.008, q0[1] - 0.008], 6.0, 50.0);
+    // Base: an 8 mrad move over 600 s; wherever the junction falls, the new trajectory's
+    // first point (4 mrad along) is within the 10 mrad start tolerance of it. The splice is
+    // committed while the motion is held (the junction cannot pass first; before, a 6 s base
+    // could end before the commit on a loaded machine: a wall-clock race). Its velocity is so
+    // small that the hold's stand-still shows as well under 0.1 rad/s².
+    let base = p2p_points(q0, [q0[0] + 0.008, q0[1] - 0.008], 600.0, 5.0);
     assert!(pair.channel.upload(1, &base, 0).is_accepted());
     assert!(pair.channel.start(1).is_accepted());
     assert!(
         pair.channel
             .reaches_state(STATE_RUNNING, Duration::from_secs(10))
     );
+    let hold = pair.channel.request(RequestKind::Hold);
+    assert!(hold.is_accepted(), "hold: {}", hold.message());
     // Knots 0.5 s apart: the junction replaces the first one by the base's state there (up
     // to 4 mrad away), and the first segment absorbs that difference smoothly.
     let via = [q0[0] + 0.004, q0[1] - 0.004];
     let next = p2p_points(via, [q0[0] - 0.1, q0[1] + 0.1], 2.0, 2.0);
     let response = pair.channel.upload(2, &next, UPLOAD_FLAG_SPLICE);
     assert!(response.is_accepted(), "splice: {}", response.message());
+    let resume = pair.channel.request(RequestKind::Resume);
+    assert!(resume.is_accepted(), "resume: {}", resume.message());
     assert!(
         pair.channel
             .reaches_state(STATE_READY, Duration::from_secs(60))
