@@ -247,20 +247,31 @@ fn offline_errors(dir: &TempDir) -> [f64; 2] {
     ["shoulder", "elbow"].map(|joint| max_abs(csv.floats(&format!("e_rad_{joint}")).into_iter()))
 }
 
+/// The lockstep plant pauses itself in Ready (frame 300), where the circle is uploaded and
+/// started, and 0.5 s into it (frame 800), where the bad uploads come: the gateway refuses them
+/// itself, so the stalled RT thread does not matter, and "while it runs" holds whatever the
+/// machine's speed (before, the 4.5 s circle could end in lockstep before the first status).
 #[test]
 fn upload_start_completes_with_offline_errors_and_a_rejected_upload_changes_nothing() {
     let _serial = serial();
     let dir = TempDir::new("upload-start");
-    let mut pair = start_pair(&dir, "upload", true, "");
+    let mut pair = start_pair_paused(&dir, "upload", true, "", &[300, 800]);
+    let paused = wait_until(Duration::from_secs(60), || pair.plant.is_stopped());
+    assert!(paused, "the plant never paused:\n{}", pair.plant.stderr());
     let circle = circle_points(100.0);
     let response = pair.channel.upload(7, &circle, 0);
     assert!(response.is_accepted(), "commit: {}", response.message());
     let response = pair.channel.start(7);
     assert!(response.is_accepted(), "start: {}", response.message());
+    pair.plant.signal(Signal::SIGCONT);
+    let paused = wait_until(Duration::from_secs(60), || pair.plant.is_stopped());
     assert!(
-        pair.channel
-            .reaches_state(STATE_RUNNING, Duration::from_secs(10))
+        paused,
+        "the plant never paused again:\n{}",
+        pair.plant.stderr()
     );
+    let status = pair.channel.status();
+    assert_eq!(status.state, STATE_RUNNING, "{}", pair.daemon.stderr());
     // While it runs: an invalid trajectory (a 10 rad/s step at point 3) with each flag; it is
     // refused for whichever check fails first against that flag's start state (the start
     // position, or the velocity limit), naming point and joint.
@@ -278,6 +289,7 @@ fn upload_start_completes_with_offline_errors_and_a_rejected_upload_changes_noth
             response.message()
         );
     }
+    pair.plant.signal(Signal::SIGCONT);
     assert!(
         pair.channel
             .reaches_state(STATE_READY, Duration::from_secs(60))
