@@ -162,6 +162,15 @@ fn all_monitors_armed() -> tdcimd::monitors::SafetyLimits {
     limits
 }
 
+/// `mlockall` as `tdcimd` does before its loop: without it the kernel may unmap a page under
+/// memory pressure (a loaded CI machine) and the next touch is a minor fault that is not the
+/// loop's. Without the right (not root, small RLIMIT_MEMLOCK) the test runs unlocked and says so.
+fn lock_memory_as_the_daemon_does() {
+    if let Err(error) = sys::lock_all_memory() {
+        eprintln!("memory not locked ({error}): a page fault may then come from reclaim");
+    }
+}
+
 #[test]
 fn ten_thousand_cycles_without_allocation_or_page_fault() {
     set_log_level(LogLevel::Error);
@@ -196,6 +205,7 @@ fn ten_thousand_cycles_without_allocation_or_page_fault() {
     // Every monitor armed (thresholds the stub plant stays within), so they run each cycle.
     rt_loop.set_safety(all_monitors_armed());
 
+    lock_memory_as_the_daemon_does();
     sys::prefault_stack(256 * 1024);
     rt_loop.run_cycles(1_000);
     assert_eq!(rt_loop.state(), State::Running);
@@ -315,6 +325,7 @@ fn spline_splice_stop_and_stream_without_allocation_or_page_fault() {
         true,
     )
     .unwrap();
+    lock_memory_as_the_daemon_does();
     sys::prefault_stack(256 * 1024);
     // This thread plays the gateway too: its pushes would take the first-touch page faults
     // of the command and event rings (in the daemon the gateway thread does). Cycle both rings
